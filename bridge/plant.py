@@ -1,0 +1,200 @@
+"""`Plant`: the plant FMU stepped through fmpy, with numpy in and out.
+
+A thin layer over fmpy's `FMU2Slave` for the rest of the project: value references and ctypes
+buffers are made once, a step is one setReal (wrench), one doStep and one getReal (every output
+a controller or a log needs), and any FMU error is raised as `PlantError` carrying the message the
+FMU logged, which names the culprit.
+"""
+
+import ctypes
+import difflib
+import itertools
+import logging
+from collections import deque
+from collections.abc import Mapping
+
+import numpy as np
+from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real, fmi2ValueReference)
+from fmpy.logging import addLoggerProxy
+
+from fmu_src.variables import AXES, STEP_OUTPUTS, VR
+
+from .fmu import BuiltFmu, cached_fmu
+
+STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+_STEP = {"pos": slice(0, 3), "quat": slice(3, 7), "nu": slice(7, 13), "euler": slice(13, 16),
+         "tau_applied": slice(16, 22), "nu_dot": slice(22, 28)}
+assert _STEP["nu_dot"].stop == STEP_OUTPUTS and VR["tauApplied_X"] == _STEP["tau_applied"].start
+
+
+class PlantError(RuntimeError):
+    """An FMU call failed; the message is what the FMU logged."""
+
+
+# fmpy's logger proxy (it formats the "%s", message varargs ctypes cannot read) keeps ONE logger
+# for the whole process, so every Plant registers the same function and the FMU's
+# componentEnvironment (a per-Plant number) says whose message it is.
+_SINKS: dict[int, deque] = {}
+_ids = itertools.count(1)
+
+
+def _dispatch(env, instance_name, status, category, message):
+    entry = (STATUS[status] if 0 <= status < len(STATUS) else str(status),
+             category.decode(errors="replace"), message.decode(errors="replace"))
+    sink = _SINKS.get(env or 0)
+    if sink is None:
+        logging.getLogger("uuv.fmu").info("%s [%s] %s", instance_name.decode(errors="replace"), entry[0], entry[2])
+    else:
+        sink.append(entry)
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+
+
+def _buffer(ctype, values):
+    values = list(values)
+    return (ctype * len(values))(*values)
+
+
+class Plant:
+    """One instance of UUVPlant.fmu in co-simulation.
+
+    `values` sets parameters and initial states by FMU variable name (`M_X`, `tauMax_X`, `pos_N`,
+    `quat_w`, `u`, ...) before initialisation; `pos`, `quat`, `nu` are shortcuts for the states.
+    """
+
+    def __init__(self, values: Mapping[str, float] | None = None, *, pos=None, quat=None, nu=None,
+                 start_time: float = 0.0, instance_name: str = "plant", fmu: BuiltFmu | None = None):
+        self.fmu_files = fmu or cached_fmu()
+        self.guid = self.fmu_files.guid
+        self.messages: deque[tuple[str, str, str]] = deque(maxlen=200)  # (status, category, message)
+        self._id = next(_ids)
+        _SINKS[self._id] = self.messages
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = _LOGGER
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        self._callbacks.componentEnvironment = self._id
+        addLoggerProxy(ctypes.byref(self._callbacks))
+
+        self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=str(self.fmu_files.unzipped),
+                              modelIdentifier="UUVPlant", instanceName=instance_name)
+        self._vr_tau = _buffer(fmi2ValueReference, (VR[f"tau_{a}"] for a in AXES))
+        self._tau = (fmi2Real * 6)()
+        self._vr_out = _buffer(fmi2ValueReference, range(STEP_OUTPUTS))
+        self._out = (fmi2Real * STEP_OUTPUTS)()
+        self.outputs = np.ctypeslib.as_array(self._out)  # refreshed by every step
+        self._tau_view = np.ctypeslib.as_array(self._tau)
+
+        start = dict(values or {})
+        for prefix, names, given in (("pos", ("pos_N", "pos_E", "pos_D"), pos),
+                                     ("quat", ("quat_w", "quat_x", "quat_y", "quat_z"), quat),
+                                     ("nu", ("u", "v", "w", "p", "q", "r"), nu)):
+            if given is not None:
+                given = np.asarray(given, dtype=float)
+                if given.shape != (len(names),):
+                    raise ValueError(f"{prefix} must have {len(names)} values, got shape {given.shape}")
+                start.update(zip(names, given))
+        self._call(self._fmu.instantiate, callbacks=self._callbacks)
+        try:
+            self._call(self._fmu.setupExperiment, startTime=start_time)
+            self.set(start)
+            self._call(self._fmu.enterInitializationMode)
+            self._call(self._fmu.exitInitializationMode)
+        except PlantError:
+            self.close()
+            raise
+        self.time = float(start_time)
+        self._read_outputs()
+
+    # -- FMU plumbing ------------------------------------------------------------------
+    def _call(self, function, *args, **kwargs):
+        mark = len(self.messages)
+        try:
+            return function(*args, **kwargs)
+        except FMICallException as e:
+            logged = [m for s, _, m in list(self.messages)[mark:] if s in ("error", "fatal")]
+            raise PlantError(logged[-1] if logged else str(e)) from None
+
+    def _read_outputs(self):
+        self._call(self._fmu.fmi2GetReal, self._fmu.component, self._vr_out, STEP_OUTPUTS, self._out)
+
+    # -- the interface ---------------------------------------------------------------------
+    def set(self, values: Mapping[str, float]) -> None:
+        """Set variables by name (parameters and initial states only before initialisation)."""
+        if not values:
+            return
+        unknown = [n for n in values if n not in VR or n == "error_code"]
+        if unknown:
+            hint = difflib.get_close_matches(unknown[0], VR, n=1)
+            raise ValueError(f"no FMU variable named {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+        self._call(self._fmu.setReal, [VR[n] for n in values], [float(v) for v in values.values()])
+
+    def set_wrench(self, tau) -> None:
+        """Requested body wrench [X Y Z K M N]; the FMU saturates it to +-tauMax."""
+        self._tau_view[:] = tau
+        self._call(self._fmu.fmi2SetReal, self._fmu.component, self._vr_tau, 6, self._tau)
+
+    def set_current(self, current_ned) -> None:
+        self.set(dict(zip(("current_N", "current_E", "current_D"), current_ned)))
+
+    def step(self, h: float) -> np.ndarray:
+        """Advance by h seconds; returns the refreshed `outputs` (states, Euler, applied wrench, nu_dot)."""
+        self._call(self._fmu.fmi2DoStep, self._fmu.component, self.time, h, 1)
+        self.time += h
+        self._read_outputs()
+        return self.outputs
+
+    def get(self, names) -> list[float]:
+        return self._call(self._fmu.getReal, [VR[n] for n in names])
+
+    @property
+    def error_code(self) -> int:
+        return self._call(self._fmu.getInteger, [VR["error_code"]])[0]
+
+    def __getattr__(self, name):  # pos, quat, nu, euler, tau_applied, nu_dot as copies
+        if name in _STEP:
+            return self.outputs[_STEP[name]].copy()
+        raise AttributeError(name)
+
+    # -- FMU state -------------------------------------------------------------------------
+    def get_fmu_state(self):
+        return self._call(self._fmu.getFMUState), self.time
+
+    def set_fmu_state(self, saved) -> None:
+        state, self.time = saved
+        self._call(self._fmu.setFMUState, state)
+        self._read_outputs()
+
+    def free_fmu_state(self, saved) -> None:
+        self._call(self._fmu.freeFMUState, saved[0])
+
+    def serialize(self) -> bytes:
+        state = self._call(self._fmu.getFMUState)
+        try:
+            return bytes(self._call(self._fmu.serializeFMUState, state))
+        finally:
+            self._call(self._fmu.freeFMUState, state)
+
+    def deserialize(self, data: bytes, time: float) -> None:
+        state = self._call(self._fmu.deSerializeFMUState, bytearray(data))
+        try:
+            self.set_fmu_state((state, time))
+        finally:
+            self._call(self._fmu.freeFMUState, state)
+
+    def close(self) -> None:
+        if getattr(self, "_fmu", None) is not None and self._fmu.component is not None:
+            self._fmu.freeInstance()
+            self._fmu.component = None
+        _SINKS.pop(getattr(self, "_id", None), None)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
