@@ -129,7 +129,7 @@ class Plant:
             return
         unknown = [n for n in values if n not in VR or n == "error_code"]
         if unknown:
-            hint = difflib.get_close_matches(unknown[0], VR, n=1)
+            hint = [n for n in VR if n.lower() == unknown[0].lower()] or difflib.get_close_matches(unknown[0], VR, n=1)
             raise ValueError(f"no FMU variable named {unknown[0]!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
         self._call(self._fmu.setReal, [VR[n] for n in values], [float(v) for v in values.values()])
 
@@ -162,29 +162,29 @@ class Plant:
 
     # -- FMU state -------------------------------------------------------------------------
     def get_fmu_state(self):
-        return self._call(self._fmu.getFMUState), self.time
+        return self._call(self._fmu.getFMUstate), self.time
 
     def set_fmu_state(self, saved) -> None:
         state, self.time = saved
-        self._call(self._fmu.setFMUState, state)
+        self._call(self._fmu.setFMUstate, state)
         self._read_outputs()
 
     def free_fmu_state(self, saved) -> None:
-        self._call(self._fmu.freeFMUState, saved[0])
+        self._call(self._fmu.freeFMUstate, saved[0])
 
     def serialize(self) -> bytes:
-        state = self._call(self._fmu.getFMUState)
+        state = self._call(self._fmu.getFMUstate)
         try:
-            return bytes(self._call(self._fmu.serializeFMUState, state))
+            return bytes(self._call(self._fmu.serializeFMUstate, state))
         finally:
-            self._call(self._fmu.freeFMUState, state)
+            self._call(self._fmu.freeFMUstate, state)
 
     def deserialize(self, data: bytes, time: float) -> None:
-        state = self._call(self._fmu.deSerializeFMUState, bytearray(data))
+        state = self._call(self._fmu.deSerializeFMUstate, bytes(data))
         try:
             self.set_fmu_state((state, time))
         finally:
-            self._call(self._fmu.freeFMUState, state)
+            self._call(self._fmu.freeFMUstate, state)
 
     def close(self) -> None:
         if getattr(self, "_fmu", None) is not None and self._fmu.component is not None:

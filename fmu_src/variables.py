@@ -69,11 +69,11 @@ def _parameter(name, start, unit, description, min=None):
     return Variable(name, "parameter", "fixed", "exact", start, unit, description, min=min)
 
 
-_LINEAR = ("u", "v", "w")
 _UNITS_TWIST = ("m/s",) * 3 + ("rad/s",) * 3
 _UNITS_ACCEL = ("m/s2",) * 3 + ("rad/s2",) * 3
 _UNITS_WRENCH = ("N",) * 3 + ("N.m",) * 3
-_TWIST_DOC = ("surge", "sway", "heave", "roll rate", "pitch rate", "yaw rate")
+_DOF = ("surge", "sway", "heave", "roll", "pitch", "yaw")
+_TWIST_DOC = ("surge velocity", "sway velocity", "heave velocity", "roll rate", "pitch rate", "yaw rate")
 _WRENCH_DOC = ("surge force", "sway force", "heave force", "roll moment", "pitch moment", "yaw moment")
 _POSE = (("pos_N", 0.0, "m", "position north (NED)", 10.0),
          ("pos_E", 0.0, "m", "position east (NED)", 10.0),
@@ -85,7 +85,7 @@ _POSE = (("pos_N", 0.0, "m", "position north (NED)", 10.0),
 
 VARIABLES: tuple[Variable, ...] = (
     *(_state(n, s, u, d, nom) for n, s, u, d, nom in _POSE),
-    *(_state(n, 0.0, u, f"body {d} (FRD)") for n, u, d in zip(TWIST, _UNITS_TWIST, _TWIST_DOC)),
+    *(_state(n, 0.0, u, f"{d} (body FRD)") for n, u, d in zip(TWIST, _UNITS_TWIST, _TWIST_DOC)),
     _calculated("roll", "rad", "roll angle phi (ZYX Euler, from the quaternion)"),
     _calculated("pitch", "rad", "pitch angle theta (ZYX Euler)"),
     _calculated("yaw", "rad", "yaw angle psi (ZYX Euler)"),
@@ -101,11 +101,11 @@ VARIABLES: tuple[Variable, ...] = (
     *(Variable(f"current_{c}", "input", "continuous", None, 0.0, "m/s", f"ocean current, {c} component (NED)")
       for c in "NED"),
     *(_parameter(f"M_{a}", m, "kg" if i < 3 else "kg.m2", f"inertia incl. added mass, {d} (> 0)")
-      for i, (a, m, d) in enumerate(zip(AXES, PAPER_INERTIA, _TWIST_DOC))),
+      for i, (a, m, d) in enumerate(zip(AXES, PAPER_INERTIA, _DOF))),
     *(_parameter(f"Dl_{a}", v, "N.s/m" if i < 3 else "N.m.s/rad", f"linear drag, {d}", min=0.0)
-      for i, (a, v, d) in enumerate(zip(AXES, PAPER_LINEAR_DRAG, _TWIST_DOC))),
+      for i, (a, v, d) in enumerate(zip(AXES, PAPER_LINEAR_DRAG, _DOF))),
     *(_parameter(f"Dq_{a}", v, "N.s2/m2" if i < 3 else "N.m.s2/rad2", f"quadratic drag, {d}", min=0.0)
-      for i, (a, v, d) in enumerate(zip(AXES, PAPER_QUADRATIC_DRAG, _TWIST_DOC))),
+      for i, (a, v, d) in enumerate(zip(AXES, PAPER_QUADRATIC_DRAG, _DOF))),
     *(_parameter(f"tauMax_{a}", NO_LIMIT, u, f"actuator limit on |tau_{a}| (> 0; 1e6 = none)")
       for a, u in zip(AXES, _UNITS_WRENCH)),
     _parameter("max_step", 1e-3, "s", "largest RK4 sub-step of a co-simulation step (> 0)"),
