@@ -1,0 +1,237 @@
+"""One MAVLink endpoint: a transport, a frame splitter that never trusts its input, and counters.
+
+Both processes talk through a `Link`. It splits received bytes into frames itself (UDP datagrams
+are parsed whole and never glued to the next one; tcp/serial are streams), decodes each frame with
+pymavlink, and counts every rejected datagram or segment once, by reason, instead of raising. Every
+frame that passes is handed to `on_frame` byte-exact, as is every frame sent, so the logs can replay
+the link losslessly.
+"""
+
+import select
+import socket
+import time
+from collections import Counter
+from collections.abc import Callable
+from urllib.parse import urlparse
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+DIALECT = "ardupilotmega"
+MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
+UDP_MAX = 65535
+
+FrameHook = Callable[[str, bytes, object], None]  # (direction "in"|"out", frame bytes, message)
+
+
+class LinkError(RuntimeError):
+    """The endpoint cannot be opened (bad URL, port in use, ...)."""
+
+
+def _frame_length(data: bytes, i: int) -> int | None:
+    """Length of the frame starting at data[i] (a magic byte), or None if its header is cut."""
+    if data[i] == MAGIC_V2:
+        if len(data) - i < 3:
+            return None
+        return 10 + data[i + 1] + 2 + (13 if data[i + 2] & dialect.MAVLINK_IFLAG_SIGNED else 0)
+    if len(data) - i < 2:
+        return None
+    return 6 + data[i + 1] + 2
+
+
+def _reason(error: Exception) -> str:
+    text = str(error).lower()
+    for key, reason in (("crc", "bad_crc"), ("signature", "bad_signature"), ("length", "bad_length"),
+                        ("incompat", "bad_flags")):
+        if key in text:
+            return reason
+    return "undecodable"
+
+
+class FrameSplitter:
+    """Bytes in, (messages, rejection reasons) out. Streams keep a partial tail; datagrams don't."""
+
+    def __init__(self, mav: dialect.MAVLink, stream: bool):
+        self.mav, self.stream, self._tail = mav, stream, b""
+
+    def feed(self, data: bytes) -> tuple[list, list[str]]:
+        data = self._tail + data
+        self._tail = b""
+        messages, reasons, i = [], [], 0
+        while i < len(data):
+            if data[i] not in (MAGIC_V1, MAGIC_V2):
+                j = i + 1
+                while j < len(data) and data[j] not in (MAGIC_V1, MAGIC_V2):
+                    j += 1
+                reasons.append("garbage")
+                i = j
+                continue
+            n = _frame_length(data, i)
+            if n is None or i + n > len(data):
+                if self.stream:
+                    self._tail = data[i:]
+                else:
+                    reasons.append("truncated")
+                break
+            try:
+                message = self.mav.decode(bytearray(data[i:i + n]))
+            except dialect.MAVError as e:
+                reasons.append(_reason(e))
+                i += 1  # a magic byte inside junk: resynchronise on the next one
+                continue
+            if isinstance(message, dialect.MAVLink_unknown):
+                reasons.append("unknown_message")
+            else:
+                messages.append(message)
+            i += n
+        return messages, reasons
+
+
+class _UdpTransport:
+    """udpin:HOST:PORT listens and answers whoever last sent it a valid frame; udpout:HOST:PORT sends."""
+
+    stream = False
+
+    def __init__(self, kind: str, host: str, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        try:
+            if kind == "udpin":
+                self.sock.bind((host, port))
+                self.peer = None
+            else:
+                self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+                self.peer = (socket.gethostbyname(host), port)
+        except OSError as e:
+            self.sock.close()
+            raise LinkError(f"cannot open {kind}:{host}:{port}: {e.strerror}") from e
+        self.sock.setblocking(False)
+        self.listening = kind == "udpin"
+        self.last_sender = None
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def read(self) -> bytes | None:
+        """One whole datagram, or None when there is none waiting."""
+        try:
+            data, self.last_sender = self.sock.recvfrom(UDP_MAX)
+        except (BlockingIOError, ConnectionRefusedError):
+            return None
+        return data
+
+    def accept_sender(self) -> None:
+        """The last datagram carried a valid frame: a listening end answers there from now on."""
+        if self.listening:
+            self.peer = self.last_sender
+
+    def write(self, data: bytes) -> None:
+        if self.peer is not None:
+            try:
+                self.sock.sendto(data, self.peer)
+            except (BlockingIOError, ConnectionRefusedError):
+                pass  # loopback peer not yet up or buffer full: the lockstep retry covers it
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class _MavutilTransport:
+    """Any other pymavlink connection string (tcp:, tcpin:, serial device): a byte stream."""
+
+    stream = True
+
+    def __init__(self, url: str):
+        try:
+            self.conn = mavutil.mavlink_connection(url, dialect=DIALECT, autoreconnect=True)
+        except Exception as e:  # pymavlink raises bare exceptions for bad devices
+            raise LinkError(f"cannot open {url}: {e}") from e
+
+    def fileno(self) -> int:
+        return self.conn.fd
+
+    def read(self) -> bytes | None:
+        data = self.conn.recv(4096)
+        return bytes(data) if data else None
+
+    def accept_sender(self) -> None:
+        pass
+
+    def write(self, data: bytes) -> None:
+        self.conn.write(data)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _transport(url: str):
+    scheme = url.split(":", 1)[0]
+    if scheme in ("udpin", "udpout", "udp"):
+        parsed = urlparse("//" + url.split(":", 1)[1])
+        if not parsed.hostname or not parsed.port:
+            raise LinkError(f"{url}: a UDP link needs HOST:PORT, e.g. udpin:127.0.0.1:14560")
+        return _UdpTransport("udpin" if scheme == "udp" else scheme, parsed.hostname, parsed.port)
+    return _MavutilTransport(url)
+
+
+class Link:
+    """A MAVLink 2 endpoint with our system/component ids.
+
+    `receive(timeout)` waits up to `timeout` seconds for data, then drains everything waiting and
+    returns the valid messages; `rejected` counts the rest by reason, `received`/`sent` by type,
+    `sequence_gaps` the frames a peer's sequence numbers say were lost.
+    """
+
+    def __init__(self, url: str, *, system: int, component: int, on_frame: FrameHook | None = None):
+        self.url = url
+        self.transport = _transport(url)
+        self.mav = dialect.MAVLink(self.transport, srcSystem=system, srcComponent=component)
+        self.splitter = FrameSplitter(self.mav, self.transport.stream)
+        self.on_frame = on_frame
+        self.sent: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.sequence_gaps = 0
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self.last_receive_wall: float | None = None
+
+    def send(self, message) -> bytes:
+        self.mav.send(message)
+        frame = bytes(message.get_msgbuf())
+        self.sent[message.get_type()] += 1
+        if self.on_frame:
+            self.on_frame("out", frame, message)
+        return frame
+
+    def receive(self, timeout: float = 0.0) -> list:
+        if timeout > 0:
+            select.select([self.transport], [], [], timeout)
+        messages = []
+        while (data := self.transport.read()) is not None:
+            valid, reasons = self.splitter.feed(data)
+            self.rejected.update(reasons[:1] if not self.transport.stream else reasons)
+            if valid:
+                self.transport.accept_sender()
+                self.last_receive_wall = time.monotonic()
+            for message in valid:
+                self._count(message)
+                messages.append(message)
+        return messages
+
+    def _count(self, message) -> None:
+        self.received[message.get_type()] += 1
+        source = (message.get_srcSystem(), message.get_srcComponent())
+        last, seq = self._last_seq.get(source), message.get_seq()
+        ahead = None if last is None else (seq - last) % 256
+        if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
+            self.sequence_gaps += ahead - 1 if ahead else 0
+            self._last_seq[source] = seq
+        if self.on_frame:
+            self.on_frame("in", bytes(message.get_msgbuf()), message)
+
+    def reject(self, reason: str) -> None:
+        """A valid frame whose content the owner refuses (wrong type, target, value, time)."""
+        self.rejected[reason] += 1
+
+    def close(self) -> None:
+        self.transport.close()

@@ -1,0 +1,89 @@
+"""Public contract 2, sim profile: what the bridge and a controller say to each other.
+
+bridge -> controller: HEARTBEAT (MAV_TYPE_SUBMARINE), ODOMETRY with `time_usec` = simulation time,
+LOCAL_NED pose and BODY_FRD twist, quaternion w x y z; STATUSTEXT for warnings.
+controller -> bridge: HEARTBEAT (MAV_TYPE_GCS), HIL_ACTUATOR_CONTROLS echoing `time_usec`,
+`controls[0:6]` = wrench / full scale per axis in [-1, 1], `mode` armed, `flags` LOCKSTEP.
+
+Decoders validate and raise `WireError(reason)`; the reason is the counter the caller bumps.
+"""
+
+import math
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+VEHICLE_SYSTEM, VEHICLE_COMPONENT = 1, mavlink.MAV_COMP_ID_AUTOPILOT1
+CONTROLLER_SYSTEM, CONTROLLER_COMPONENT = 255, mavlink.MAV_COMP_ID_MISSIONPLANNER  # a GCS, as ArduSub expects
+DEFAULT_BRIDGE_URL = "udpin:127.0.0.1:14560"
+DEFAULT_CONTROLLER_URL = "udpout:127.0.0.1:14560"
+NAN_COVARIANCE = [math.nan] + [0.0] * 20  # NaN first element: covariance unknown
+CONTROL_SLACK = 1e-6  # |controls| may exceed 1 by float32 rounding only
+QUATERNION_SLACK = 1e-3  # a float32 unit quaternion is unit to ~1e-7; more means corruption
+
+
+class WireError(ValueError):
+    """A message that parsed but breaks the contract; `reason` names the counter."""
+
+    def __init__(self, reason: str, detail: str):
+        super().__init__(f"{reason}: {detail}")
+        self.reason = reason
+
+
+def usec(t: float) -> int:
+    """Simulation time in whole microseconds, as it travels in `time_usec`."""
+    return int(round(t * 1e6))
+
+
+def heartbeat(mav: mavlink.MAVLink, vehicle: bool, active: bool = True) -> mavlink.MAVLink_message:
+    if vehicle:
+        return mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC,
+            mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED, 0,
+            mavlink.MAV_STATE_ACTIVE if active else mavlink.MAV_STATE_POWEROFF, 3)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                             mavlink.MAV_STATE_ACTIVE if active else mavlink.MAV_STATE_POWEROFF, 3)
+
+
+def statustext(text: str, severity: int = mavlink.MAV_SEVERITY_WARNING) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_statustext_message(severity, text[:50].encode())
+
+
+def odometry(time_usec: int, pos, quat, nu) -> mavlink.MAVLink_message:
+    return mavlink.MAVLink_odometry_message(
+        time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, pos[0], pos[1], pos[2],
+        [quat[0], quat[1], quat[2], quat[3]], nu[0], nu[1], nu[2], nu[3], nu[4], nu[5],
+        NAN_COVARIANCE, NAN_COVARIANCE, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def state_from_odometry(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """(time_usec, pos NED, quat wxyz, nu uvwpqr) as float64, or WireError."""
+    if msg.frame_id != mavlink.MAV_FRAME_LOCAL_NED or msg.child_frame_id != mavlink.MAV_FRAME_BODY_FRD:
+        raise WireError("bad_frame", f"ODOMETRY frames {msg.frame_id}/{msg.child_frame_id}, expected LOCAL_NED/BODY_FRD")
+    pos = np.array([msg.x, msg.y, msg.z], dtype=float)
+    quat = np.array(msg.q, dtype=float)
+    nu = np.array([msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+    if not (np.all(np.isfinite(pos)) and np.all(np.isfinite(quat)) and np.all(np.isfinite(nu))):
+        raise WireError("non_finite", "ODOMETRY carries NaN or Inf")
+    if abs(np.linalg.norm(quat) - 1.0) > QUATERNION_SLACK:
+        raise WireError("out_of_range", f"ODOMETRY quaternion norm {np.linalg.norm(quat):.6f} is not 1")
+    return msg.time_usec, pos, quat, nu
+
+
+def actuator_controls(time_usec: int, wrench, full_scale) -> mavlink.MAVLink_message:
+    controls = [float(w / s) for w, s in zip(wrench, full_scale)] + [0.0] * 10
+    return mavlink.MAVLink_hil_actuator_controls_message(time_usec, controls, mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                                         mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP)
+
+
+def wrench_from_actuator_controls(msg, full_scale) -> np.ndarray:
+    """The wrench a HIL_ACTUATOR_CONTROLS asks for (zero when disarmed), or WireError.
+    Its time is checked by the caller, who knows which step it waits for."""
+    controls = np.array(msg.controls[:6], dtype=float)
+    if not np.all(np.isfinite(controls)):
+        raise WireError("non_finite", f"HIL_ACTUATOR_CONTROLS controls {controls.tolist()}")
+    if np.any(np.abs(controls) > 1.0 + CONTROL_SLACK):
+        raise WireError("out_of_range", f"HIL_ACTUATOR_CONTROLS controls {controls.tolist()} outside [-1, 1]")
+    if not msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+        return np.zeros(6)  # a disarmed controller asks for the actuators to stop
+    return controls * np.asarray(full_scale, dtype=float)

@@ -1,0 +1,161 @@
+"""The MAVLink endpoint and the sim-profile wire contract, on real loopback UDP sockets."""
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge import wire
+from bridge.link import FrameSplitter, Link, LinkError
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def pair():
+    port = free_port()
+    frames = []
+    vehicle = Link(f"udpin:127.0.0.1:{port}", system=1, component=1,
+                   on_frame=lambda d, data, msg: frames.append(("vehicle", d, data, msg.get_type())))
+    controller = Link(f"udpout:127.0.0.1:{port}", system=255, component=190,
+                      on_frame=lambda d, data, msg: frames.append(("controller", d, data, msg.get_type())))
+    yield vehicle, controller, port, frames
+    vehicle.close()
+    controller.close()
+
+
+def receive_one(link, timeout=1.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        messages = link.receive(0.05)
+        if messages:
+            return messages
+    raise AssertionError("nothing arrived")
+
+
+def packed(message, system=255, component=190) -> bytes:
+    mav = mavlink.MAVLink(None, srcSystem=system, srcComponent=component)
+    return bytes(message.pack(mav))
+
+
+def test_state_and_command_round_trip_in_float32(pair):
+    vehicle, controller, _, frames = pair
+    controller.send(wire.heartbeat(controller.mav, vehicle=False))
+    assert [m.get_type() for m in receive_one(vehicle)] == ["HEARTBEAT"]  # the vehicle learns where to answer
+    pos, quat, nu = np.array([10.0, -3.25, 1.5]), np.array([0.6, 0.0, 0.0, 0.8]), np.array([1.1, 0, -0.2, 0, 0.01, 0.4])
+    vehicle.send(wire.odometry(wire.usec(12.34), pos, quat, nu))
+    time_usec, pos2, quat2, nu2 = wire.state_from_odometry(receive_one(controller)[0])
+    assert time_usec == 12_340_000
+    assert np.allclose(pos2, pos, rtol=1e-7) and np.allclose(quat2, quat, rtol=1e-7) and np.allclose(nu2, nu, rtol=1e-7)
+    full_scale = np.array([500, 500, 500, 50, 50, 50.0])
+    wrench = np.array([499.0, -12.5, 0.0, 3.0, -50.0, 1e-3])
+    controller.send(wire.actuator_controls(time_usec, wrench, full_scale))
+    command = receive_one(vehicle)[0]
+    assert command.time_usec == time_usec and command.flags & mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+    assert np.allclose(wire.wrench_from_actuator_controls(command, full_scale), wrench, rtol=1e-7, atol=1e-9)
+    # every frame was seen once on each side, byte-exact
+    sent = [(data, t) for who, d, data, t in frames if d == "out"]
+    got = [(data, t) for who, d, data, t in frames if d == "in"]
+    assert sent == got and [t for _, t in sent] == ["HEARTBEAT", "ODOMETRY", "HIL_ACTUATOR_CONTROLS"]
+    assert vehicle.sequence_gaps == controller.sequence_gaps == 0
+
+
+def test_junk_is_counted_once_per_datagram_by_reason_and_valid_frames_survive(pair):
+    vehicle, controller, port, _ = pair
+    good = packed(wire.heartbeat(None, vehicle=False))
+    corrupt = bytearray(good)
+    corrupt[-1] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = (60000).to_bytes(3, "little")  # an id no dialect knows
+    datagrams = {
+        "garbage": b"not mavlink at all",
+        "truncated": good[:-4],
+        "bad_crc": bytes(corrupt),
+        "unknown_message": bytes(unknown),
+    }
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for data in datagrams.values():
+            s.sendto(data, ("127.0.0.1", port))
+        s.sendto(b"\x00\x01junk" + good, ("127.0.0.1", port))  # junk before a good frame: both counted
+        time.sleep(0.05)
+    messages = vehicle.receive(0.2)
+    assert [m.get_type() for m in messages] == ["HEARTBEAT"]
+    assert dict(vehicle.rejected) == {"garbage": 2, "truncated": 1, "bad_crc": 1, "unknown_message": 1}
+
+
+def test_a_stream_transport_keeps_a_frame_split_across_reads():
+    frame = packed(wire.odometry(1, [0, 0, 0], [1, 0, 0, 0], [0] * 6))
+    splitter = FrameSplitter(mavlink.MAVLink(None), stream=True)
+    assert splitter.feed(frame[:7]) == ([], [])
+    messages, reasons = splitter.feed(frame[7:] + frame[:3])
+    assert [m.get_type() for m in messages] == ["ODOMETRY"] and reasons == []
+    assert [m.get_type() for m in splitter.feed(frame[3:])[0]] == ["ODOMETRY"]
+    datagram = FrameSplitter(mavlink.MAVLink(None), stream=False)
+    assert datagram.feed(frame[:7]) == ([], ["truncated"])
+    assert datagram.feed(frame[7:]) == ([], ["garbage"])  # never glued to the previous datagram
+
+
+def test_sequence_gaps_are_counted_but_duplicates_and_late_frames_are_not():
+    splitter = FrameSplitter(mavlink.MAVLink(None), stream=False)
+    sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    frames = []
+    for _ in range(6):
+        frames.append(bytes(wire.heartbeat(None, vehicle=False).pack(sender)))
+        sender.seq = (sender.seq + 1) % 256
+    link = Link(f"udpin:127.0.0.1:{free_port()}", system=1, component=1)
+    try:
+        for i in (0, 1, 1, 3, 2, 5):  # duplicate 1, lose 4, 2 late
+            for message in splitter.feed(frames[i])[0]:
+                link._count(message)
+        assert link.sequence_gaps == 2  # seq 2 seemed lost when 3 came, then 4 really was
+    finally:
+        link.close()
+
+
+@pytest.mark.parametrize("controls, reason", [
+    ([math.nan, 0, 0, 0, 0, 0], "non_finite"),
+    ([0, math.inf, 0, 0, 0, 0], "non_finite"),
+    ([0, 0, 1.5, 0, 0, 0], "out_of_range"),
+])
+def test_bad_commands_raise_wire_errors_with_a_reason(controls, reason):
+    message = mavlink.MAVLink_hil_actuator_controls_message(5, controls + [0.0] * 10,
+                                                            mavlink.MAV_MODE_FLAG_SAFETY_ARMED, 1)
+    with pytest.raises(wire.WireError) as error:
+        wire.wrench_from_actuator_controls(message, [100.0] * 6)
+    assert error.value.reason == reason
+
+
+def test_a_disarmed_command_means_zero_wrench():
+    message = mavlink.MAVLink_hil_actuator_controls_message(5, [0.5] * 16, 0, 1)
+    assert np.array_equal(wire.wrench_from_actuator_controls(message, [100.0] * 6), np.zeros(6))
+
+
+def test_a_corrupt_odometry_is_refused():
+    good = wire.odometry(7, [1, 2, 3], [1, 0, 0, 0], [0] * 6)
+    assert wire.state_from_odometry(good)[0] == 7
+    for field, value, reason in (("x", math.nan, "non_finite"), ("q", [0.5, 0, 0, 0], "out_of_range"),
+                                 ("frame_id", mavlink.MAV_FRAME_BODY_FRD, "bad_frame")):
+        bad = wire.odometry(7, [1, 2, 3], [1, 0, 0, 0], [0] * 6)
+        setattr(bad, field, value)
+        with pytest.raises(wire.WireError) as error:
+            wire.state_from_odometry(bad)
+        assert error.value.reason == reason
+
+
+def test_bad_urls_and_busy_ports_give_clear_errors():
+    with pytest.raises(LinkError, match="needs HOST:PORT"):
+        Link("udpin:nowhere", system=1, component=1)
+    port = free_port()
+    first = Link(f"udpin:127.0.0.1:{port}", system=1, component=1)
+    try:
+        with pytest.raises(LinkError, match=f"cannot open udpin:127.0.0.1:{port}"):
+            Link(f"udpin:127.0.0.1:{port}", system=1, component=1)
+    finally:
+        first.close()
