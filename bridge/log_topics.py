@@ -1,0 +1,111 @@
+"""The MCAP topics of a run and what each carries: the one table both processes log by.
+
+Each project topic's fields are defined once, here, as a JSON Schema; the processes pass a plain
+dict with exactly these keys (floats, float lists or numpy arrays), the logger checks the key set
+and the tests validate the values. Vectors keep the project's component order: position N, E, D;
+quaternion w, x, y, z (body to NED); twist u, v, w, p, q, r (body FRD); wrench X, Y, Z, K, M, N.
+Non-finite numbers are logged as null (JSON has no NaN), so every number may be null.
+The MAVLink topics (`/mavlink/raw`, `/mavlink/<in|out>/<MSGNAME>`) are made by the logger itself
+from pymavlink's field table (see `mavlink_schema`).
+"""
+
+from dataclasses import dataclass
+
+from . import foxglove
+from .mavlink_schema import SCHEMA_DIALECT
+
+BOTH = ("bridge", "controller")
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    schema_name: str
+    schema: dict
+    processes: tuple[str, ...]  # whose log registers it at open (any process may still log it)
+    fields: frozenset[str] | None  # the exact keys of a message, None where the schema says it all
+
+    def check(self, message: dict) -> None:
+        """Refuse a message whose keys differ from the table: the field list lives here only."""
+        if self.fields is not None and message.keys() != self.fields:
+            missing, extra = sorted(self.fields - message.keys()), sorted(message.keys() - self.fields)
+            raise ValueError(f"{self.name}: fields differ from its schema {self.schema_name}"
+                             f" (missing {missing}, unexpected {extra})")
+
+
+def _number(doc: str) -> dict:
+    return {"type": ["number", "null"], "description": doc}
+
+
+def _vector(n: int, doc: str, nullable: bool = False) -> dict:
+    return {"type": ["array", "null"] if nullable else "array", "items": {"type": ["number", "null"]},
+            "minItems": n, "maxItems": n, "description": doc}
+
+
+def _project(name: str, schema_name: str, doc: str, processes: tuple[str, ...], fields: dict) -> Topic:
+    schema = {"$schema": SCHEMA_DIALECT, "title": schema_name, "description": doc, "type": "object",
+              "properties": fields, "required": list(fields), "additionalProperties": False}
+    return Topic(name, schema_name, schema, processes, frozenset(fields))
+
+
+def _foxglove(name: str, kind: str) -> Topic:
+    return Topic(name, f"foxglove.{kind}", foxglove.schema(kind), BOTH, None)
+
+
+_TIME = _number("simulation time, s (the message's log_time in seconds, for plotting)")
+_WRENCH = "N, N.m; X, Y, Z, K, M, N (body FRD)"
+
+PLANT_STATE = _project("/plant/state", "uuv.PlantState", "Plant ground truth after each FMU step, double precision.",
+                       ("bridge",), {
+    "time": _TIME,
+    "pos": _vector(3, "position, m; N, E, D"),
+    "quat": _vector(4, "attitude quaternion body to NED; w, x, y, z"),
+    "nu": _vector(6, "body velocity, m/s and rad/s; u, v, w, p, q, r (FRD)"),
+    "nu_dot": _vector(6, "body acceleration, m/s2 and rad/s2; u, v, w, p, q, r"),
+    "euler": _vector(3, "roll, pitch, yaw, rad (derived from quat, for plots)"),
+    "current": _vector(3, "ocean current, m/s; N, E, D"),
+    "error_code": {"type": "integer", "minimum": 0, "description": "FMU error_code, 0 = no error (sticky)"},
+})
+
+PLANT_WRENCH = _project("/plant/wrench", "uuv.PlantWrench", "Body wrench of each FMU step: as requested and "
+                        "as applied after actuator saturation.", ("bridge",), {
+    "time": _TIME,
+    "requested": _vector(6, f"wrench set as the FMU input, {_WRENCH}"),
+    "applied": _vector(6, f"wrench after saturation to +-tauMax (the FMU's tauApplied), {_WRENCH}"),
+})
+
+CONTROLLER_STATE = _project("/controller/state", "uuv.ControllerState", "Controller internals of each "
+                            "control step. Entries of laws that do not use them are null.", ("controller",), {
+    "time": _TIME,
+    "sigma": _number("virtual (scaled) trajectory time sigma, s"),
+    "sigma_dot": _number("d sigma / dt, 1 = unscaled"),
+    "sigma_ddot": _number("d2 sigma / dt2, 1/s"),
+    "pos_d": _vector(3, "desired position, m; N, E, D"),
+    "quat_d": _vector(4, "desired attitude body to NED; w, x, y, z"),
+    "pos_dot_d": _vector(3, "desired velocity, m/s; N, E, D"),
+    "omega_d": _vector(3, "desired angular velocity, rad/s; p, q, r (desired body frame)"),
+    "nu_r": _vector(6, "reference velocity nu_r, m/s and rad/s; u, v, w, p, q, r"),
+    "pos_err": _vector(3, "position error p - p_d, m; N, E, D"),
+    "quat_err": _vector(4, "attitude error q_d* x q; w, x, y, z"),
+    "s": _vector(6, "sliding variable s = nu - nu_r; u, v, w, p, q, r"),
+    "a_hat": _vector(18, "parameter estimate [m1..m6 | dl1..dl6 | dq1..dq6]; null for the known law", True),
+    "P_norm": _number("Frobenius norm of the BGF gain P; null unless BGF"),
+    "lambda": _number("BGF forgetting factor lambda(t), 1/s; null unless BGF"),
+    "e1": _vector(6, f"BGF prediction error W a_hat - y, {_WRENCH}; null unless BGF", True),
+    "margin": _number("saturation margin mu = max_i |tau_i| / tauMax_i (> 1: saturated)"),
+    "tau": _vector(6, f"requested wrench, {_WRENCH}"),
+})
+
+COUNTERS = Topic("/counters", "uuv.Counters", {
+    "$schema": SCHEMA_DIALECT, "title": "uuv.Counters", "type": "object",
+    "description": "A process's running counts (frames dropped or rejected, timeouts, ...), by name.",
+    "additionalProperties": {"type": "number"}}, BOTH, None)
+
+TOPICS: dict[str, Topic] = {t.name: t for t in (
+    PLANT_STATE, PLANT_WRENCH, CONTROLLER_STATE, COUNTERS,
+    _foxglove("/tf", "FrameTransform"),
+    _foxglove("/vehicle/pose", "PoseInFrame"),
+    _foxglove("/reference/pose", "PoseInFrame"),
+    _foxglove("/scene", "SceneUpdate"),
+    _foxglove("/log", "Log"),
+)}

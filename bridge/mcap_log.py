@@ -1,0 +1,370 @@
+"""`RunLog`: one process's MCAP log of a run, written off the control loop's thread.
+
+Contract 3 of ARCHITECTURE.md: `log_time` is simulation time (ns, given by the caller),
+`publish_time` the wall clock at the call. Every MAVLink frame goes to `/mavlink/raw` byte-exact (one
+channel per direction) with a decoded JSON copy on `/mavlink/<in|out>/<MSGNAME>`; project and Foxglove
+topics follow `log_topics.TOPICS`.
+
+Why a writer thread: JSON encoding and `add_message` cost ~20-40 us a message, the lockstep loop logs
+~4 messages per step at > 2000 steps/s. A call on the caller's thread only snapshots numpy arrays and
+appends to a queue; the thread encodes and writes. The queue is bounded (`max_queue` entries): when
+it is full the caller blocks until the writer has caught up -- nothing is ever dropped; the waits are
+counted (`stats`, and the `log_stats` metadata record at close). Every access to the mcap Writer is on
+that one thread.
+
+Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
+seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
+schema and channel records in the open chunk, and writes no chunk without a message: the log writes
+a first `/log` entry at open and flushes, so even an early crash keeps the channel list.
+`close()` (or leaving the `with` block) drains the queue and writes the summary and footer;
+`install_signal_handlers` and an atexit hook make SIGINT, SIGTERM and a normal exit finalise too.
+"""
+
+import atexit
+import collections
+import importlib
+import os
+import platform
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import weakref
+from collections.abc import Callable, Iterable, Mapping
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+
+import numpy as np
+import orjson
+from mcap.writer import Writer
+
+from . import foxglove
+from .log_topics import TOPICS
+from .mavlink_schema import message_fields, message_schema
+
+RAW_TOPIC = "/mavlink/raw"
+BURST, BURST_PAUSE, IDLE_PAUSE = 8, 50e-6, 1e-3  # entries, s, s: see RunLog._drain
+DIRECTIONS = ("in", "out")
+_OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
+
+
+class RunLogError(RuntimeError):
+    """The log cannot take more messages: it is closed, or its writer thread failed (the cause)."""
+
+
+def install_signal_handlers() -> None:
+    """Make SIGTERM raise SystemExit(143) and SIGINT KeyboardInterrupt in the main thread.
+
+    Either unwinds the stack, so `with RunLog(...)` and `finally:` blocks close the logs; any RunLog
+    still open at interpreter exit is closed by an atexit hook. Call from the main thread.
+    """
+    signal.signal(signal.SIGTERM, _exit_on_signal)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _exit_on_signal(signum, frame):
+    raise SystemExit(128 + signum)
+
+
+@atexit.register
+def _close_open_logs():
+    for log in list(_OPEN):
+        log.close()
+
+
+def _frozen(value):
+    """A copy the caller may not mutate under the writer: numpy arrays (often views refreshed in place,
+    like `Plant.outputs`) become lists."""
+    return value.tolist() if isinstance(value, np.ndarray) else value
+
+
+def _plain(value):
+    if isinstance(value, np.ndarray):  # orjson takes contiguous arrays only
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def encode_json(message) -> bytes:
+    """Compact JSON of a message; NaN and +-inf are written as null (JSON has neither)."""
+    return orjson.dumps(message, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def _git_revision() -> dict[str, str] | None:
+    """Revision and dirty flag of the checkout the package runs from, None outside a git checkout."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        revision = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                                  text=True, timeout=5)
+        if revision.returncode != 0:
+            return None
+        status = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return {"revision": revision.stdout.strip(), "dirty": str(bool(status.stdout.strip())).lower(),
+            "root": str(root)}
+
+
+def _versions() -> dict[str, str]:
+    versions = {"python": platform.python_version(), "platform": platform.platform()}
+    for package in ("uuv-cosim", "numpy", "pymavlink", "mcap", "orjson", "fmpy"):
+        try:
+            versions[package] = importlib_metadata.version(package)
+        except importlib_metadata.PackageNotFoundError:
+            pass
+    return versions
+
+
+class RunLog:
+    """The MCAP log of one process (`process` = "bridge" or "controller") for one run.
+
+    `dialect` and `mavlink_version` name the MAVLink dialect of the frames (channel metadata, and the
+    message classes of `mavlink_topics`: (direction, MSGNAME) pairs registered at open; other message
+    types get their channel on first use). `link` adds channel metadata to both `/mavlink/raw`
+    channels (e.g. local and remote addresses). `background=False` writes on the caller's thread
+    (for benchmarks and tools).
+    """
+
+    def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
+                 mavlink_version: int = 2, link: Mapping[str, str] | None = None,
+                 mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
+                 flush_interval: float = 0.25, max_queue: int = 4096, background: bool = True):
+        if mavlink_topics:  # resolved first: a misspelt name fails before a file is made
+            module = importlib.import_module(f"pymavlink.dialects.v{mavlink_version}0.{dialect}")
+            classes = {cls.msgname: cls for cls in module.mavlink_map.values()}
+            mavlink_topics = [(direction, classes[name]) for direction, name in mavlink_topics]
+        self.path = Path(path)
+        self.process = process
+        self.flush_interval = flush_interval
+        self._max_queue = max_queue
+        self._queue: collections.deque = collections.deque()
+        self._stopped = False  # closing, closed or failed: refuse new messages
+        self._error: BaseException | None = None
+        self.stats = {"messages": 0, "queue_waits": 0, "queue_wait_s": 0.0, "max_backlog": 0}
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = Writer(self._file, chunk_size=chunk_size)
+        self._writer.start(library=f"uuv-cosim {_versions().get('uuv-cosim', '?')} {process}")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[object, int] = {}
+        self._next_static_tf = 0
+        base = {"dialect": dialect, "mavlink_version": str(mavlink_version), "process": process,
+                "framing": "one whole frame per message, bytes as on the wire (signature included)"}
+        for direction in DIRECTIONS:
+            self._channels[("raw", direction)] = self._writer.register_channel(
+                RAW_TOPIC, "mavlink", 0, base | {"direction": direction} | dict(link or {}))
+        for direction, cls in mavlink_topics:
+            self._mavlink_channel(direction, cls)
+        for topic in TOPICS.values():
+            if process in topic.processes:
+                self._json_channel(topic.name)
+        self._write_metadata("run", {"process": process, "pid": str(os.getpid()), "host": socket.gethostname(),
+                                     "argv": orjson.dumps(sys.argv).decode(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+        self._write_metadata("versions", _versions())
+        if (git := _git_revision()) is not None:
+            self._write_metadata("git", git)
+        self._publish(0, time.time_ns(), ("/log", foxglove.log(0, "info", f"{process} log opened", process)))
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+        self._thread = None
+        if background:
+            self._thread = threading.Thread(target=self._run, name=f"RunLog {self.path.name}", daemon=True)
+            self._thread.start()
+        _OPEN.add(self)
+
+    # -- the caller's side: snapshot and enqueue ---------------------------------------------
+    def _put(self, handler, sim_ns: int, payload) -> None:
+        if self._stopped:
+            raise RunLogError(f"{self.path}: log is closed" if self._error is None else
+                              f"{self.path}: log writer failed: {self._error!r}") from self._error
+        if self._thread is None:
+            handler(sim_ns, time.time_ns(), payload)
+            self._maybe_flush()
+            return
+        if len(self._queue) >= self._max_queue:
+            self._wait_for_room()
+        self._queue.append((handler, sim_ns, time.time_ns(), payload))
+
+    def _wait_for_room(self) -> None:
+        """Block (never drop) until the writer has drained a quarter of the queue."""
+        start = time.perf_counter()
+        self.stats["queue_waits"] += 1
+        while len(self._queue) > self._max_queue * 3 // 4 and self._thread.is_alive():
+            time.sleep(0.0005)
+        self.stats["queue_wait_s"] += time.perf_counter() - start
+
+    def mavlink(self, direction: str, msg, sim_ns: int, frame: bytes | None = None) -> None:
+        """A MAVLink frame sent (`direction` "out") or received ("in"): the bytes to `/mavlink/raw`, the
+        decoded fields to `/mavlink/<direction>/<MSGNAME>`. `frame` defaults to `msg.get_msgbuf()`
+        (packed or decoded); `msg` may be None for bytes that did not decode, and BAD_DATA or unknown
+        messages get the raw copy only. Do not change `msg` after the call."""
+        if direction not in DIRECTIONS:
+            raise ValueError(f"direction must be 'in' or 'out', not {direction!r}")
+        frame = bytes(msg.get_msgbuf() if frame is None else frame)
+        if not frame:
+            raise ValueError(f"{msg.get_type()}: no frame bytes; pack the message before logging it")
+        self._put(self._write_mavlink, sim_ns, (direction, msg, frame))
+
+    def frame_hook(self, clock: Callable[[], int]):
+        """A `link.Link` `on_frame` hook that logs each frame at simulation time `clock()` (ns)."""
+        return lambda direction, frame, msg: self.mavlink(direction, msg, clock(), frame)
+
+    def publish(self, topic: str, message: Mapping, sim_ns: int) -> None:
+        """A message on a topic of `log_topics.TOPICS` (project topics: a dict with exactly the table's
+        fields; numpy arrays are copied, plain lists are not -- do not change them after the call)."""
+        if topic not in TOPICS:
+            raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
+        self._put(self._publish, sim_ns, (topic, {k: _frozen(v) for k, v in message.items()}))
+
+    def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
+        """The vehicle pose (NED, body-to-NED quaternion w, x, y, z) to `/vehicle/pose` and `/tf`
+        (`ned -> base_link`); the static `map -> ned` goes to `/tf` once per simulated second."""
+        self._put(self._write_vehicle_pose, sim_ns, (_frozen(pos), _frozen(quat_wxyz)))
+
+    def reference_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
+        """The desired pose to `/reference/pose`."""
+        self._put(self._build, sim_ns, ("/reference/pose", foxglove.pose_in_frame, (_frozen(pos), _frozen(quat_wxyz))))
+
+    def scene(self, sim_ns: int, path_ned, hull_size=foxglove.HULL_SIZE) -> None:
+        """The hull and the reference path (N x 3 NED points) to `/scene`; publish once, again on change."""
+        self._put(self._build, sim_ns, ("/scene", foxglove.scene_update, (_frozen(path_ned), tuple(hull_size))))
+
+    def text(self, sim_ns: int, level: str | int, message: str) -> None:
+        """A line to `/log` (`level`: debug, info, warning, error, fatal), named after the process."""
+        self._put(self._build, sim_ns, ("/log", foxglove.log, (level, message, self.process)))
+
+    def metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """A metadata record (string keys and values)."""
+        self._put(self._write_metadata_item, 0, (name, dict(data)))
+
+    def scenario(self, name: str, toml_text: str) -> None:
+        """The `scenario` record: the scenario's name and its full TOML text."""
+        self.metadata("scenario", {"name": name, "toml": toml_text})
+
+    def fmu(self, guid: str, **extra: str) -> None:
+        """The `fmu` record: the plant FMU's GUID (and e.g. its path)."""
+        self.metadata("fmu", {"guid": guid, **extra})
+
+    # -- the writer's side -------------------------------------------------------------------------
+    def _run(self) -> None:
+        try:
+            self._drain()
+        except Exception as e:  # reported to the caller by its next call or close(); the file is still finished
+            self._error = e
+            self._stopped = True
+        self._finish()
+
+    def _drain(self) -> None:
+        """Write what is queued in bursts of BURST entries with a real sleep between them: a thread
+        that wakes from a wait on the socket gets the GIL within one burst (~0.1 ms), where a busy
+        writer would otherwise keep it for the whole 5 ms switch interval."""
+        queue = self._queue
+        while True:
+            for _ in range(BURST):
+                try:
+                    handler, sim_ns, wall_ns, payload = queue.popleft()
+                except IndexError:
+                    break
+                handler(sim_ns, wall_ns, payload)
+            self.stats["max_backlog"] = max(self.stats["max_backlog"], len(queue))
+            if self._stopped and not queue:
+                return
+            self._maybe_flush()
+            time.sleep(BURST_PAUSE if queue else IDLE_PAUSE)
+
+    def _maybe_flush(self) -> None:
+        if time.monotonic() - self._last_flush >= self.flush_interval:
+            self._writer.flush()
+            self._last_flush = time.monotonic()
+
+    def _add(self, channel: int, sim_ns: int, wall_ns: int, data: bytes) -> None:
+        self._writer.add_message(channel, sim_ns, data, wall_ns)
+        self.stats["messages"] += 1
+
+    def _schema(self, name: str, schema: dict) -> int:
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(name, "jsonschema", orjson.dumps(schema))
+        return self._schemas[name]
+
+    def _json_channel(self, topic: str) -> int:
+        if topic not in self._channels:
+            t = TOPICS[topic]
+            self._channels[topic] = self._writer.register_channel(topic, "json", self._schema(t.schema_name, t.schema))
+        return self._channels[topic]
+
+    def _mavlink_channel(self, direction: str, cls) -> int:
+        key = (direction, cls.msgname)
+        if key not in self._channels:
+            schema = self._schema(f"mavlink.{cls.msgname}", message_schema(cls))
+            self._channels[key] = self._writer.register_channel(
+                f"/mavlink/{direction}/{cls.msgname}", "json", schema,
+                {"direction": direction, "dialect": cls.__module__.rsplit(".", 1)[-1], "msgid": str(cls.id)})
+        return self._channels[key]
+
+    def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
+        direction, msg, frame = payload
+        self._add(self._channels[("raw", direction)], sim_ns, wall_ns, frame)
+        if msg is not None and type(msg).msgname:  # BAD_DATA and unknown ids have no field table
+            self._add(self._mavlink_channel(direction, type(msg)), sim_ns, wall_ns, encode_json(message_fields(msg)))
+
+    def _publish(self, sim_ns, wall_ns, payload) -> None:
+        topic, message = payload
+        TOPICS[topic].check(message)
+        self._add(self._json_channel(topic), sim_ns, wall_ns, encode_json(message))
+
+    def _build(self, sim_ns, wall_ns, payload) -> None:
+        topic, builder, args = payload
+        self._publish(sim_ns, wall_ns, (topic, builder(sim_ns, *args)))
+
+    def _write_vehicle_pose(self, sim_ns, wall_ns, payload) -> None:
+        pos, quat = payload
+        if sim_ns >= self._next_static_tf:
+            self._publish(sim_ns, wall_ns, ("/tf", foxglove.map_to_ned(sim_ns)))
+            self._next_static_tf = sim_ns + 1_000_000_000
+        self._publish(sim_ns, wall_ns, ("/tf", foxglove.ned_to_base_link(sim_ns, pos, quat)))
+        self._publish(sim_ns, wall_ns, ("/vehicle/pose", foxglove.pose_in_frame(sim_ns, pos, quat)))
+
+    def _write_metadata(self, name: str, data: dict) -> None:
+        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
+
+    def _write_metadata_item(self, sim_ns, wall_ns, payload) -> None:
+        self._write_metadata(*payload)
+
+    def _finish(self) -> None:
+        try:
+            self._write_metadata("log_stats", self.stats)
+            self._writer.finish()
+        except Exception as e:
+            self._error = self._error or e
+        finally:
+            self._file.close()
+
+    # -- lifetime ----------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Drain the queue, write the summary and footer, close the file. Idempotent; raises
+        RunLogError (once) if the writer thread had failed."""
+        if self._file.closed and (self._thread is None or not self._thread.is_alive()):
+            self._report_failure()
+            return
+        self._stopped = True
+        if self._thread is None:
+            self._finish()
+        else:
+            self._thread.join()
+        _OPEN.discard(self)
+        self._report_failure()
+
+    def _report_failure(self) -> None:
+        error, self._error = self._error, None
+        if error is not None:
+            raise RunLogError(f"{self.path}: log writer failed: {error!r}") from error
+
+    def __enter__(self) -> "RunLog":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
