@@ -343,6 +343,11 @@ class RunLog:
         finally:
             self._file.close()
 
+    @property
+    def backlog(self) -> int:
+        """Entries queued but not yet written."""
+        return len(self._queue)
+
     # -- lifetime ----------------------------------------------------------------------------------
     def close(self) -> None:
         """Drain the queue, write the summary and footer, close the file. Idempotent; raises
