@@ -1,8 +1,8 @@
 """The MCAP topics of a run and what each carries: the one table both processes log by.
 
 Each project topic's fields are defined once, here, as a JSON Schema; the processes pass a plain
-dict with exactly these keys (floats, float lists or numpy arrays), the logger checks the key set
-and the tests validate the values. Vectors keep the project's component order: position N, E, D;
+dict with exactly these keys (floats, float lists or numpy arrays), `RunLog.publish` checks the key
+set at the call and the tests validate the values. Vectors keep the project's component order: position N, E, D;
 quaternion w, x, y, z (body to NED); twist u, v, w, p, q, r (body FRD); wrench X, Y, Z, K, M, N.
 Non-finite numbers are logged as null (JSON has no NaN), so every number may be null.
 The MAVLink topics (`/mavlink/raw`, `/mavlink/<in|out>/<MSGNAME>`) are made by the logger itself

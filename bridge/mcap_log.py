@@ -5,9 +5,9 @@ Contract 3 of ARCHITECTURE.md: `log_time` is simulation time (ns, given by the c
 channel per direction) with a decoded JSON copy on `/mavlink/<in|out>/<MSGNAME>`; project and Foxglove
 topics follow `log_topics.TOPICS`.
 
-Why a writer thread: JSON encoding and `add_message` cost ~20-40 us a message, the lockstep loop logs
-~4 messages per step at > 2000 steps/s. A call on the caller's thread only snapshots numpy arrays and
-appends to a queue; the thread encodes and writes. The queue is bounded (`max_queue` entries): when
+Why a writer thread: JSON encoding and `add_message` cost ~10-15 us a call, the lockstep loop logs
+~4 messages per step at > 2000 steps/s. A call on the caller's thread only checks its arguments,
+snapshots numpy arrays and appends to a queue (~2-3 us); the thread encodes and writes. The queue is bounded (`max_queue` entries): when
 it is full the caller blocks until the writer has caught up -- nothing is ever dropped; the waits are
 counted (`stats`, and the `log_stats` metadata record at close). Every access to the mcap Writer is on
 that one thread.
@@ -83,7 +83,7 @@ def _frozen(value):
 def _plain(value):
     if isinstance(value, np.ndarray):  # orjson takes contiguous arrays only
         return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+    raise TypeError(type(value).__name__)  # orjson reports "Type is not JSON serializable"
 
 
 def encode_json(message) -> bytes:
@@ -218,6 +218,7 @@ class RunLog:
         fields; numpy arrays are copied, plain lists are not -- do not change them after the call)."""
         if topic not in TOPICS:
             raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
+        TOPICS[topic].check(message)
         self._put(self._publish, sim_ns, (topic, {k: _frozen(v) for k, v in message.items()}))
 
     def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
@@ -235,6 +236,8 @@ class RunLog:
 
     def text(self, sim_ns: int, level: str | int, message: str) -> None:
         """A line to `/log` (`level`: debug, info, warning, error, fatal), named after the process."""
+        if isinstance(level, str) and level not in foxglove.LOG_LEVELS:
+            raise ValueError(f"log level {level!r} is not one of {', '.join(foxglove.LOG_LEVELS)}")
         self._put(self._build, sim_ns, ("/log", foxglove.log, (level, message, self.process)))
 
     def metadata(self, name: str, data: Mapping[str, str]) -> None:
@@ -313,7 +316,6 @@ class RunLog:
 
     def _publish(self, sim_ns, wall_ns, payload) -> None:
         topic, message = payload
-        TOPICS[topic].check(message)
         self._add(self._json_channel(topic), sim_ns, wall_ns, encode_json(message))
 
     def _build(self, sim_ns, wall_ns, payload) -> None:

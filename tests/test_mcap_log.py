@@ -166,8 +166,7 @@ def test_log_time_is_simulation_time_and_publish_time_the_wall_clock(run):
     states = [(m.log_time, json.loads(m.data)) for _, c, m in messages if c.topic == "/plant/state"]
     assert [t for t, _ in states] == [step * DT_NS for step in range(STEPS)]
     assert all(math.isclose(s["time"] * 1e9, t, abs_tol=1) for t, s in states)
-    assert all(wall_start <= m.publish_time <= wall_end for _, c, m in messages if c.topic != "/log"
-               or m.log_time > 0)
+    assert all(wall_start <= m.publish_time <= wall_end for _, _, m in messages)
 
 
 def test_project_values_are_snapshots_and_nan_is_null(run):
@@ -206,14 +205,20 @@ def test_wrong_fields_unknown_topics_and_closed_logs_are_refused(tmp_path):
     log = RunLog(tmp_path / "bad.mcap", "bridge")
     with pytest.raises(KeyError, match="/plant/stat"):
         log.publish("/plant/stat", {}, 0)
-    log.publish("/plant/wrench", {"time": 0.0, "requested": [0.0] * 6}, 0)  # no "applied"
-    with pytest.raises(RunLogError, match="applied"):
+    with pytest.raises(ValueError, match=r"missing \['applied'\], unexpected \['apllied'\]"):
+        log.publish("/plant/wrench", {"time": 0.0, "requested": [0.0] * 6, "apllied": [0.0] * 6}, 0)
+    with pytest.raises(ValueError, match="log level"):
+        log.text(0, "warn", "not a level")
+    log.publish("/plant/wrench", {"time": 0.0, "requested": [0.0] * 6, "applied": [0.0] * 6}, 0)
+    log.publish("/counters", {"frames": object()}, 1)  # fails on the writer thread: not JSON
+    with pytest.raises(RunLogError, match="not JSON serializable"):
         log.close()
     log.close()  # idempotent
     with pytest.raises(RunLogError, match="closed"):
         log.text(0, "info", "too late")
     run = read_run(tmp_path / "bad.mcap")
-    assert not run.tail.torn and run.topics["/plant/wrench"] == []  # finished, without the bad message
+    assert not run.tail.torn  # finished, with what came before the failure
+    assert len(run.topics["/plant/wrench"]) == 1 and run.topics["/counters"] == []
 
 
 def test_synchronous_mode_writes_the_same_file(tmp_path):
