@@ -4,7 +4,8 @@ One "step" is what the bridge logs per lockstep step: ODOMETRY out, HIL_ACTUATOR
 `/plant/state` and `/plant/wrench` (4 calls, 6 MCAP messages). Measured: the cost of a call on the
 caller's thread with the writer thread and with synchronous writing, the writer's sustained rate,
 and steps per second of a loop that waits ~`wait_us` per step with the GIL released (as the
-lockstep loop waits for its peer), with no logging, threaded and synchronous logging, and the\n99th percentile and longest step of that loop (how long the logger can stall it).
+lockstep loop waits for its peer), with no logging, threaded and synchronous logging, and the
+99th percentile and longest step of that loop (how long the logger can stall it).
 """
 
 import math

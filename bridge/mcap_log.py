@@ -7,10 +7,10 @@ topics follow `log_topics.TOPICS`.
 
 Why a writer thread: JSON encoding and `add_message` cost ~10-15 us a call, the lockstep loop logs
 ~4 messages per step at > 2000 steps/s. A call on the caller's thread only checks its arguments,
-snapshots numpy arrays and appends to a queue (~2-3 us); the thread encodes and writes. The queue is bounded (`max_queue` entries): when
-it is full the caller blocks until the writer has caught up -- nothing is ever dropped; the waits are
-counted (`stats`, and the `log_stats` metadata record at close). Every access to the mcap Writer is on
-that one thread.
+snapshots numpy arrays and appends to a queue (~2-3 us); the thread encodes and writes. The queue
+is bounded (`max_queue` entries): when it is full the caller blocks until the writer has caught up --
+nothing is ever dropped; the waits are counted (`stats`, and the `log_stats` metadata record at
+close). Every access to the mcap Writer is on that one thread.
 
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
@@ -161,8 +161,9 @@ class RunLog:
         for topic in TOPICS.values():
             if process in topic.processes:
                 self._json_channel(topic.name)
-        self._write_metadata("run", {"process": process, "pid": str(os.getpid()), "host": socket.gethostname(),
-                                     "argv": orjson.dumps(sys.argv).decode(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
+        self._write_metadata("run", {"process": process, "pid": os.getpid(), "host": socket.gethostname(),
+                                     "argv": orjson.dumps(sys.argv).decode(),
+                                     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")})
         self._write_metadata("versions", _versions())
         if (git := _git_revision()) is not None:
             self._write_metadata("git", git)
