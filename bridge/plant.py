@@ -198,3 +198,9 @@ class Plant:
     def __exit__(self, *exc):
         self.close()
 
+
+
+def plant_from_scenario(scenario, **kwargs) -> Plant:
+    """The plant a `bridge.scenario.Scenario` describes: its [plant] values, [actuators] limits and
+    initial pose, at rest."""
+    return Plant(scenario.fmu_start_values(), **kwargs)

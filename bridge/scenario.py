@@ -1,0 +1,348 @@
+"""Scenario files: one TOML file says what a run is (ARCHITECTURE.md, "Scenario file").
+
+Pure Python (tomllib; no fmpy), so the bridge process and the controller process read the same
+file without importing each other's code. `load_scenario` takes a shipped name (`paper_bgf`, the
+file `bridge/scenarios/paper_bgf.toml`) or a path to a TOML file, checks every key, type and range
+with an error naming the culprit (with a did-you-mean for unknown keys), and returns a frozen
+`Scenario`. Defaults marked [paper] are the paper's values; [ours] are our choices.
+"""
+
+import dataclasses
+import difflib
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import UnionType
+from typing import Any, get_args, get_origin
+
+from fmu_src.variables import (AXES, NO_LIMIT, PAPER_INERTIA, PAPER_LINEAR_DRAG, PAPER_QUADRATIC_DRAG, TWIST,
+                               VARIABLES)
+
+SCENARIO_DIR = resources.files("bridge") / "scenarios"
+PAPER_PARAMETERS = PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG
+# FMU variables a scenario may set in [plant]: the physical parameters and the ocean current.
+# The limits tauMax_* belong to [actuators] (the controller reads them too); states to initial_*.
+PLANT_VARIABLES = {v.name: v for v in VARIABLES
+                   if (v.causality == "parameter" and not v.name.startswith("tauMax_")) or v.name.startswith("current_")}
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message names the file, section and key."""
+
+
+def _key(default, doc: str, *, gt=None, ge=None, le=None, choices=None, length=None):
+    """A scenario key: its default, a one-line doc (tagged [paper] or [ours]) and its allowed values."""
+    meta = dict(doc=doc, gt=gt, ge=ge, le=le, choices=choices, length=length)
+    if isinstance(default, (list, tuple)):
+        return field(default_factory=lambda: tuple(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """[plant]: FMU parameters and ocean current by FMU name, and the initial pose (the vehicle starts at rest)."""
+    values: Mapping[str, float] = field(default_factory=dict)  # only what the file sets; the rest = FMU defaults
+    initial_position: tuple[float, ...] = _key((0.0, 0.0, 0.0), "NED (m)", length=3)
+    initial_quaternion: tuple[float, ...] = _key((1.0, 0.0, 0.0, 0.0), "w x y z, body -> NED (or give "
+                                                 "initial_yaw_deg, the unwrapped heading)", length=4)
+
+    def value(self, name: str) -> float:
+        return self.values.get(name, PLANT_VARIABLES[name].start)
+
+    @property
+    def parameters(self) -> tuple[float, ...]:
+        """The plant's true a = [M_X..M_N | Dl_X..Dl_N | Dq_X..Dq_N] (paper eq. 20 by default)."""
+        return tuple(self.value(f"{group}_{axis}") for group in ("M", "Dl", "Dq") for axis in AXES)
+
+
+@dataclass(frozen=True)
+class ActuatorsConfig:
+    tau_max: tuple[float, ...] = _key((NO_LIMIT,) * 6, "per-axis limit |tau_i| <= tau_max_i, X Y Z (N) K M N (N.m); "
+                                      "1e6 = none [paper runs: no saturation]", gt=0.0, length=6)
+    full_scale: tuple[float, ...] | None = _key(None, "wrench that maps to +-1 on the MAVLink wire, per axis "
+                                                "(>= tau_max); default tau_max [ours]", gt=0.0, length=6)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    law: str = _key("bgf", "known (true parameters, the baseline) | teb | bgf", choices=("known", "teb", "bgf"))
+    lambda_p: float = _key(1.0, "Lambda, position gain (1/s) [ours]", gt=0.0)
+    lambda_q: float = _key(1.0, "Lambda, quaternion gain (1/s; a scalar times I4) [ours]", gt=0.0)
+    K_D: tuple[float, ...] = _key((400.0, 500.0, 500.0, 80.0, 160.0, 160.0),
+                                  "velocity-error gain K_D = diag(...), about 2 M per axis [ours]", gt=0.0, length=6)
+    gamma: float = _key(50.0, "TEB gain, Gamma = gamma I [paper]", gt=0.0)
+    P0: float = _key(0.001, "BGF initial gain, P(0) = P0 I [paper]", gt=0.0)
+    lambda0: float = _key(10.0, "BGF maximum forgetting rate (1/s) [paper]", gt=0.0)
+    k0: float = _key(10000.0, "BGF bound on ||P||_F [paper]", gt=0.0)
+    lambda_f: float = _key(10.0, "BGF regressor filter bandwidth (rad/s), above the closed loop's [ours]", gt=0.0)
+    initial_estimate: float | tuple[float, ...] = _key(0.0, "a_hat(0): a fraction of the plant's true a, or 18 "
+                                                       "values [paper: 0]", length=18)
+    attitude: str = _key("paper", "paper (q_d's sign chosen once at the start) | sign_aware (re-chosen "
+                         "with hysteresis) [paper]", choices=("paper", "sign_aware"))
+    sign_hysteresis: float = _key(0.1, "sign_aware: switch to -q_d when q^T q_d < -this [ours]", gt=0.0, le=1.0)
+
+    def estimate0(self, truth) -> tuple[float, ...]:
+        if isinstance(self.initial_estimate, tuple):
+            return self.initial_estimate
+        return tuple(self.initial_estimate * a for a in truth)
+
+
+@dataclass(frozen=True)
+class SpiralConfig:
+    kind = "spiral"
+    x_m: float = _key(10.0, "N amplitude (m) [paper]", gt=0.0)
+    y_m: float = _key(10.0, "E amplitude (m) [paper]", gt=0.0)
+    a_omega: float = _key(0.4, "plateau turn rate (rad/s) [ours: our reading of the paper's 4/3 x 0.4]", ge=0.0)
+    a_vz: float = _key(0.2, "plateau climb rate (m/s, up) [ours: our reading of 4/3 x 0.2]")
+    b: float = _key(2.0, "ramp time from rest to the plateaus (s) [paper]; ramp shape: quintic [ours]", gt=0.0)
+
+
+@dataclass(frozen=True)
+class StationKeepingConfig:
+    kind = "station_keeping"
+    position: tuple[float, ...] = _key((0.0, 0.0, 0.0), "pose to hold, NED (m)", length=3)
+    yaw_deg: float = _key(0.0, "heading to hold (deg)")
+
+
+TRAJECTORIES = {c.kind: c for c in (SpiralConfig, StationKeepingConfig)}
+
+
+@dataclass(frozen=True)
+class ScalingConfig:
+    enabled: bool = _key(False, "online trajectory scaling on (paper §IV)")
+    speed_up_rate: float = _key(2.0, "pole of the critically damped speed-up filter (rad/s) [ours]", gt=0.0)
+    slow_down_rate: float = _key(4.0, "pole of the slow-down filter, in [speed_up_rate/2, 2 speed_up_rate] "
+                                 "(rad/s) [ours]", gt=0.0)
+    slow_down_above: float = _key(0.85, "slow down when the margin mu exceeds this [ours]", gt=0.0)
+    speed_up_below: float = _key(0.75, "speed up again when mu falls below this [ours]", gt=0.0)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    dt: float = _key(0.01, "control period and FMU communication step (s) [ours]", gt=0.0)
+    duration: float = _key(100.0, "reference time to fly: the run ends when sigma reaches it (s) [ours]", gt=0.0)
+    time_limit: float = _key(1000.0, "the run stops here even if sigma has not reached duration (s) [ours]", gt=0.0)
+
+
+TABLES = {"actuators": ActuatorsConfig, "controller": ControllerConfig, "scaling": ScalingConfig, "run": RunConfig}
+SECTIONS = ("plant", "actuators", "controller", "trajectory", "scaling", "run")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str  # the file it came from
+    plant: PlantConfig
+    actuators: ActuatorsConfig
+    controller: ControllerConfig
+    trajectory: SpiralConfig | StationKeepingConfig
+    scaling: ScalingConfig
+    run: RunConfig
+    raw: Mapping[str, Any] = field(repr=False, compare=False)  # the TOML tables, for `updated`
+
+    @property
+    def full_scale(self) -> tuple[float, ...]:
+        return self.actuators.full_scale or self.actuators.tau_max
+
+    def fmu_start_values(self) -> dict[str, float]:
+        """Every FMU variable this scenario sets before initialisation: [plant] values, the
+        [actuators] limits and the initial state (at rest)."""
+        values = dict(self.plant.values)
+        values.update({f"tauMax_{a}": limit for a, limit in zip(AXES, self.actuators.tau_max)})
+        values.update(zip(("pos_N", "pos_E", "pos_D"), self.plant.initial_position))
+        values.update(zip(("quat_w", "quat_x", "quat_y", "quat_z"), self.plant.initial_quaternion))
+        values.update(dict.fromkeys(TWIST, 0.0))
+        return values
+
+    def updated(self, overrides: Mapping[str, Any]) -> "Scenario":
+        """The same scenario with some keys replaced, checked like the file: {"run.dt": 0.005}."""
+        return _scenario(self.name, self.source, _merge(self.raw, overrides, self.source))
+
+
+def load_scenario(source: "str | Path | Scenario", overrides: Mapping[str, Any] | None = None) -> Scenario:
+    """A shipped scenario by name, or a TOML file by path; `overrides` as in `Scenario.updated`."""
+    if isinstance(source, Scenario):
+        return source.updated(overrides) if overrides else source
+    path = _resolve(source)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    return _scenario(path.stem, str(path), _merge(raw, overrides or {}, str(path)))
+
+
+def shipped_scenarios() -> list[str]:
+    return sorted(p.name.removesuffix(".toml") for p in SCENARIO_DIR.iterdir() if p.name.endswith(".toml"))
+
+
+def _resolve(source) -> Path:
+    text = str(source)
+    if isinstance(source, Path) or text.endswith(".toml") or "/" in text:
+        path = Path(source)
+        if not path.is_file():
+            raise ScenarioError(f"no scenario file {path}")
+        return path
+    names = shipped_scenarios()
+    if text not in names:
+        hint = difflib.get_close_matches(text, names, n=1)
+        raise ScenarioError(f"no shipped scenario {text!r}" + (f" (did you mean {hint[0]!r}?)" if hint else "")
+                            + f"; shipped: {', '.join(names)}; or give a path to a .toml file")
+    return Path(str(SCENARIO_DIR / f"{text}.toml"))
+
+
+def _unknown(where: str, key: str, known) -> ScenarioError:
+    hint = difflib.get_close_matches(key, list(known), n=1)
+    return ScenarioError(f"{where}: unknown key {key!r}" + (f" (did you mean {hint[0]!r}?)" if hint else ""))
+
+
+_ATTITUDE_KEYS = {"initial_quaternion": "initial_yaw_deg", "initial_yaw_deg": "initial_quaternion"}
+
+
+def _merge(raw: Mapping, overrides: Mapping[str, Any], where: str) -> dict:
+    merged = {section: dict(table) if isinstance(table, Mapping) else table for section, table in raw.items()}
+    for dotted, value in overrides.items():
+        section, _, key = dotted.partition(".")
+        if not key:
+            raise ScenarioError(f"override {dotted!r}: write it as 'section.key', e.g. 'run.dt'")
+        if section not in SECTIONS:
+            raise _unknown(f"{where} override", section, SECTIONS)
+        table = merged.setdefault(section, {})
+        table[key] = value
+        if section == "plant" and key in _ATTITUDE_KEYS:  # one initial attitude replaces the other
+            table.pop(_ATTITUDE_KEYS[key], None)
+    return merged
+
+
+def _scenario(name: str, source: str, raw: dict) -> Scenario:
+    for section, table in raw.items():
+        if section not in SECTIONS:
+            raise _unknown(source, section, SECTIONS)
+        if not isinstance(table, Mapping):
+            raise ScenarioError(f"{source}: [{section}] must be a table, got {table!r}")
+    trajectory = dict(raw.get("trajectory", {}))
+    kind = trajectory.pop("kind", "spiral")
+    if kind not in TRAJECTORIES:
+        raise ScenarioError(f"{source} [trajectory] kind: {kind!r} is not one of {', '.join(TRAJECTORIES)}")
+    tables = {section: _table(cls, raw.get(section, {}), f"{source} [{section}]") for section, cls in TABLES.items()}
+    scenario = Scenario(name, source, plant=_plant(raw.get("plant", {}), f"{source} [plant]"),
+                        trajectory=_table(TRAJECTORIES[kind], trajectory, f"{source} [trajectory] (kind = {kind!r})"),
+                        raw=raw, **tables)
+    _check_together(scenario)
+    return scenario
+
+
+def _table(cls, table: Mapping, where: str):
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in fields:
+            raise _unknown(where, key, fields)
+    return cls(**{key: _value(fields[key], value, f"{where} {key}") for key, value in table.items()})
+
+
+def _value(f: dataclasses.Field, value, where: str):
+    """`value` converted to the field's type and checked against its metadata, or ScenarioError."""
+    meta = f.metadata
+    types = get_args(f.type) if isinstance(f.type, UnionType) else (f.type,)
+    errors = []
+    for kind in (t for t in types if t is not type(None)):
+        try:
+            converted = _convert(value, kind, meta)
+            break
+        except (TypeError, ValueError) as e:
+            errors.append(str(e))
+    else:
+        raise ScenarioError(f"{where}: {' or '.join(errors)} (got {value!r})")
+    for number in converted if isinstance(converted, tuple) else (converted,):
+        if isinstance(number, float):
+            _check_range(number, meta, where)
+    if meta.get("choices") and converted not in meta["choices"]:
+        raise ScenarioError(f"{where}: {converted!r} is not one of {', '.join(meta['choices'])}")
+    return converted
+
+
+def _convert(value, kind, meta):
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise TypeError("expected true or false")
+        return value
+    if kind is str:
+        if not isinstance(value, str):
+            raise TypeError("expected a string")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError("expected a number")
+        if not math.isfinite(value):
+            raise ValueError("expected a finite number")
+        return float(value)
+    if get_origin(kind) is tuple:
+        length = meta.get("length")
+        if not isinstance(value, (list, tuple)) or (length and len(value) != length):
+            raise TypeError(f"expected a list of {length} numbers")
+        return tuple(_convert(v, float, meta) for v in value)
+    raise TypeError(f"unsupported type {kind}")
+
+
+def _check_range(number: float, meta, where: str):
+    gt, ge, le = meta.get("gt"), meta.get("ge"), meta.get("le")
+    if (gt is not None and number <= gt) or (ge is not None and number < ge) or (le is not None and number > le):
+        bounds = " and ".join(f"{op} {b}" for op, b in ((">", gt), (">=", ge), ("<=", le)) if b is not None)
+        raise ScenarioError(f"{where}: {number!r} is out of range, must be {bounds}")
+
+
+_PLANT_KEYS = {f.name: f for f in dataclasses.fields(PlantConfig) if f.name != "values"}
+
+
+def _plant(table: Mapping, where: str) -> PlantConfig:
+    values, pose = {}, {}
+    for key, value in table.items():
+        if key in PLANT_VARIABLES:
+            values[key] = _convert_or_fail(value, f"{where} {key}")
+            bounds = {"gt": 0.0} if key.startswith("M_") else {"ge": PLANT_VARIABLES[key].min}
+            _check_range(values[key], bounds, f"{where} {key}")
+        elif key.startswith("tauMax_"):
+            raise ScenarioError(f"{where} {key}: actuator limits go in [actuators] tau_max (the controller reads them too)")
+        elif key in ("initial_position", "initial_quaternion"):
+            pose[key] = _value(_PLANT_KEYS[key], value, f"{where} {key}")
+        elif key == "initial_yaw_deg":
+            pose[key] = _convert_or_fail(value, f"{where} {key}")
+        else:
+            raise _unknown(where, key, [*PLANT_VARIABLES, *_PLANT_KEYS, "initial_yaw_deg"])
+    if "initial_yaw_deg" in pose:
+        if "initial_quaternion" in pose:
+            raise ScenarioError(f"{where}: give initial_yaw_deg or initial_quaternion, not both")
+        half = math.radians(pose.pop("initial_yaw_deg")) / 2.0  # the unwrapped heading: 360 deg more gives -q
+        pose["initial_quaternion"] = (math.cos(half), 0.0, 0.0, math.sin(half))
+    quat = pose.get("initial_quaternion")
+    if quat is not None and abs(math.hypot(*quat) - 1.0) > 1e-9:
+        raise ScenarioError(f"{where} initial_quaternion: norm {math.hypot(*quat)!r} is not 1")
+    return PlantConfig(values, **pose)
+
+
+def _convert_or_fail(value, where: str) -> float:
+    try:
+        return _convert(value, float, {})
+    except (TypeError, ValueError) as e:
+        raise ScenarioError(f"{where}: {e} (got {value!r})") from None
+
+
+def _check_together(s: Scenario):
+    """Rules that tie keys of different sections."""
+    c, scaling = s.controller, s.scaling
+    if c.lambda0 * s.run.dt > 1.0:
+        raise ScenarioError(f"{s.source}: [controller] lambda0 * [run] dt = {c.lambda0 * s.run.dt:g} must be <= 1 "
+                            "(it keeps ||P||_F <= k0 at every step)")
+    if c.k0 <= c.P0 * math.sqrt(18):
+        raise ScenarioError(f"{s.source} [controller] k0: {c.k0!r} must exceed ||P(0)||_F = {c.P0 * math.sqrt(18):g}")
+    if not 0.5 * scaling.speed_up_rate <= scaling.slow_down_rate <= 2.0 * scaling.speed_up_rate:
+        raise ScenarioError(f"{s.source} [scaling] slow_down_rate: {scaling.slow_down_rate!r} must lie in "
+                            "[speed_up_rate / 2, 2 speed_up_rate] (it keeps 0 <= sigma_dot <= 1)")
+    if scaling.speed_up_below > scaling.slow_down_above:
+        raise ScenarioError(f"{s.source} [scaling] speed_up_below: {scaling.speed_up_below!r} must be <= "
+                            f"slow_down_above ({scaling.slow_down_above!r})")
+    if s.actuators.full_scale and any(f < m for f, m in zip(s.actuators.full_scale, s.actuators.tau_max)):
+        raise ScenarioError(f"{s.source} [actuators] full_scale: every axis must be >= tau_max "
+                            "(the saturated wrench must fit in [-1, 1])")

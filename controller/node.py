@@ -1,0 +1,162 @@
+"""`Controller`: the whole control law as one object, measured state and time in, wrench out.
+
+The in-process runner (`closed_loop.simulate`) and the MAVLink controller process both drive this
+one class, so they compute the same wrench from the same measurements. It is deterministic (no wall
+clock, no randomness): its only clock is the vehicle time it is given.
+
+One call, at vehicle time t_k with the state measured at t_k:
+  1. advance what integrates over [t_{k-1}, t_k]: sigma (scaler), the BGF filters and gains;
+  2. reference xi_d(sigma) and its time derivatives; tracking errors, nu_r, nu_r_dot, s;
+  3. tau_requested = Y(nu, nu_r, nu_r_dot) a_hat - K_D s (paper eq. 10);
+  4. tau_applied = clamp(tau_requested, +-tau_max), the same clamp as the FMU's, which is what the
+     BGF filter y and the next step's filters see; the margin mu selects the scaler's next filter.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from bridge.scenario import Scenario, load_scenario
+
+from .adaptation import BGF, TEB, Estimate
+from .quaternion import attitude_error_angle
+from .regressor import regressor
+from .scaling import TrajectoryScaler, Unscaled, saturation_margin
+from .tracking import ReferenceSign, track
+from .trajectory import Spiral, StationKeeping
+
+
+class ControllerInputError(ValueError):
+    """A measurement the controller refuses (wrong shape, NaN/Inf, zero quaternion, time not increasing)."""
+
+
+@dataclass(slots=True)
+class ControllerState:
+    """Everything one call computed, for logs: the requested and applied wrench and every internal.
+    A new one (with new arrays) per call."""
+    time: float
+    sigma: float
+    sigma_dot: float
+    sigma_ddot: float
+    margin: float  # mu = max_i |tau_requested_i| / tau_max_i
+    slowing: bool  # the scaler's filter for the next period
+    pos: np.ndarray  # measured (quaternion normalised)
+    quat: np.ndarray
+    nu: np.ndarray
+    pos_desired: np.ndarray
+    quat_desired: np.ndarray  # the sign the law is attracted to
+    nu_desired: np.ndarray  # [R(q_d)^T p_d_dot; omega_d]
+    pos_error: np.ndarray  # p - p_d
+    quat_error: np.ndarray  # q - q_d (additive)
+    attitude_error: float  # rotation angle between q and q_d (rad)
+    nu_r: np.ndarray
+    s: np.ndarray
+    tau_requested: np.ndarray
+    tau_applied: np.ndarray
+    a_hat: np.ndarray
+    P_norm: float  # ||P||_F (BGF), ||Gamma||_F (TEB), 0 (known)
+    forgetting: float  # lambda (BGF), else 0
+    e1: np.ndarray  # W a_hat - y (BGF), else 0
+
+
+def trajectory_from(scenario: Scenario):
+    t = scenario.trajectory
+    if t.kind == "spiral":
+        return Spiral(t.x_m, t.y_m, t.a_omega, t.a_vz, t.b)
+    return StationKeeping(t.position, np.radians(t.yaw_deg))
+
+
+def estimate_from(scenario: Scenario):
+    """The parameter estimate of [controller] law: the plant's true a (known), TEB or BGF from a_hat(0)."""
+    c, truth = scenario.controller, scenario.plant.parameters
+    if c.law == "known":
+        return Estimate(truth)
+    if c.law == "teb":
+        return TEB(c.estimate0(truth), c.gamma)
+    return BGF(c.estimate0(truth), c.P0, c.lambda0, c.k0, c.lambda_f)
+
+
+def scaler_from(scenario: Scenario):
+    s = scenario.scaling
+    if not s.enabled:
+        return Unscaled()
+    return TrajectoryScaler(s.speed_up_rate, s.slow_down_rate, s.slow_down_above, s.speed_up_below)
+
+
+class Controller:
+    """The adaptive 6-DOF tracking controller a scenario describes (name, path or `Scenario`)."""
+
+    def __init__(self, scenario):
+        self.scenario = scenario = load_scenario(scenario)
+        c = scenario.controller
+        self.trajectory = trajectory_from(scenario)
+        self.estimate = estimate_from(scenario)
+        self.scaler = scaler_from(scenario)
+        self.reference_sign = ReferenceSign(c.sign_hysteresis if c.attitude == "sign_aware" else None)
+        self.Lambda = np.array([c.lambda_p] * 3 + [c.lambda_q] * 4)  # diag of blockdiag(lambda_p I3, lambda_q I4)
+        self.K_D = np.array(c.K_D)
+        self.tau_max = np.array(scenario.actuators.tau_max)
+        self.state: ControllerState | None = None
+        self._time = None
+        self._tau_applied = np.zeros(6)
+
+    @property
+    def sigma(self) -> float:
+        """The reference time reached so far."""
+        return self.scaler.sigma
+
+    @property
+    def finished(self) -> bool:
+        """As of the last update: the whole reference is flown (sigma reached [run] duration) or the
+        vehicle time reached [run] time_limit. The run ends there, the last wrench unapplied."""
+        run, slack = self.scenario.run, 1e-9 * self.scenario.run.dt
+        return self._time is not None and (self.sigma >= run.duration - slack or self._time >= run.time_limit - slack)
+
+    def update(self, t: float, pos, quat, nu) -> np.ndarray:
+        """The saturated wrench [X Y Z K M N] to apply from vehicle time t, given the state measured
+        at t (NED position, unit quaternion wxyz body -> NED, body velocity u v w p q r). The first
+        call starts the reference (sigma = 0); later calls must come at increasing t."""
+        pos, quat, nu = self._checked(t, pos, quat, nu)
+        h = 0.0 if self._time is None else t - self._time
+        self._time = t
+        if h > 0.0:
+            self.scaler.advance(h)  # 1.
+        scaler = self.scaler
+        ref = self.trajectory.sample(scaler.sigma).time_scaled(scaler.sigma_dot, scaler.sigma_ddot)  # 2.
+        if self.reference_sign(quat, ref.quat) < 0.0:
+            ref = ref.negated()
+        tracking = track(np.concatenate((pos, quat)), nu, ref, self.Lambda)
+        Y = regressor(nu, tracking.nu_r, tracking.nu_r_dot)
+        a_hat = self.estimate.update(h, Y, tracking.s, nu, self._tau_applied)
+        tau_requested = Y @ a_hat - self.K_D * tracking.s  # 3.
+        self._tau_applied = np.minimum(np.maximum(tau_requested, -self.tau_max), self.tau_max)  # 4.
+        margin = saturation_margin(tau_requested, self.tau_max)
+        scaler.select(margin)
+        self.state = ControllerState(
+            t, scaler.sigma, scaler.sigma_dot, scaler.sigma_ddot, margin, scaler.slowing, pos, quat, nu,
+            ref.pos, ref.quat, ref.nu, tracking.xi_error[:3], tracking.xi_error[3:],
+            attitude_error_angle(quat, ref.quat), tracking.nu_r, tracking.s, tau_requested, self._tau_applied,
+            a_hat, self.estimate.gain_norm, self.estimate.forgetting, self.estimate.prediction_error)
+        return self._tau_applied
+
+    def _checked(self, t, pos, quat, nu):
+        """The measurement as float arrays, quaternion normalised, or ControllerInputError naming the culprit."""
+        if not math.isfinite(t):
+            raise ControllerInputError(f"time t = {t!r} is not finite")
+        if self._time is not None and not t > self._time:
+            raise ControllerInputError(f"time t = {t!r} must increase (previous call at {self._time!r})")
+        measured = []
+        for name, value, size in (("pos", pos, 3), ("quat", quat, 4), ("nu", nu, 6)):
+            array = np.array(value, dtype=float)
+            if array.shape != (size,):
+                raise ControllerInputError(f"{name} must have {size} values, got shape {array.shape}")
+            measured.append(array)
+        if not np.isfinite(np.concatenate(measured)).all():  # one check on the usual path
+            name, array = next((n, a) for n, a in zip(("pos", "quat", "nu"), measured) if not np.isfinite(a).all())
+            raise ControllerInputError(f"{name} = {array.tolist()} is not finite")
+        norm = math.sqrt(measured[1] @ measured[1])
+        if not norm > 1e-6:
+            raise ControllerInputError(f"quat = {measured[1].tolist()} has no direction (norm {norm!r})")
+        measured[1] /= norm
+        return measured
