@@ -42,27 +42,29 @@ def bench_fmu(seconds: float = 2.0) -> dict:
     return figures
 
 
-def bench_controller(seconds: float = 2.0, scenario: str = "paper_bgf") -> dict:
+def bench_controller(seconds: float = 2.0, scenario: str = "paper_bgf", repeats: int = 3) -> dict:
     """us per control step of each law (no plant), and simulated seconds per wall second of the
-    closed loop of `scenario` with the FMU, against the target of 50x real time at 10 ms."""
+    closed loop of `scenario` with the FMU (best and median of `repeats` runs: wall times on a
+    shared machine vary by tens of percent), against the target of 50x real time at 10 ms."""
     from .controller_plugin import load
     from .plant import plant_from_scenario
     from .scenario import load_scenario
 
     figures = {f"us_per_step_{law}": cost for law, cost in load("step_costs")(seconds).items()}
-    target = 50.0
-    loaded = load_scenario(scenario)
-    with plant_from_scenario(loaded) as plant:
-        run = load("closed_loop")(loaded, plant)
-    simulated = float(run.time[-1])
-    figures["real_time_factor"] = simulated / run.wall_s
-    figures["us_per_closed_loop_step"] = run.wall_s / len(run.time) * 1e6
+    target, loaded, walls = 50.0, load_scenario(scenario), []
+    for _ in range(repeats):
+        with plant_from_scenario(loaded) as plant:
+            run = load("closed_loop")(loaded, plant)
+        walls.append(run.wall_s)
+    simulated, best, median = float(run.time[-1]), min(walls), float(np.median(walls))
+    figures.update(real_time_factor=simulated / best, real_time_factor_median=simulated / median,
+                   us_per_closed_loop_step=best / len(run.time) * 1e6)
     for law in ("known", "teb", "bgf"):
-        print(f"Controller.update, law {law:5}              : {figures[f'us_per_step_{law}']:8.1f} us per step")
+        print(f"Controller.update, law {law:<5}           : {figures[f'us_per_step_{law}']:8.1f} us per step")
     print(f"ratio bgf / known                        : {figures['us_per_step_bgf'] / figures['us_per_step_known']:8.2f}")
-    print(f"uuv simulate {scenario}, whole loop      : {figures['us_per_closed_loop_step']:8.1f} us per step "
-          f"(controller + FMU + recording)")
-    print(f"uuv simulate {scenario}                  : {simulated:.0f} s simulated in {run.wall_s:.2f} s wall = "
-          f"{figures['real_time_factor']:.0f}x real time (target >= {target:.0f}x: "
-          f"{figures['real_time_factor'] / target:.2f}x)")
+    print(f"closed loop {scenario:<10} per step      : {figures['us_per_closed_loop_step']:8.1f} us "
+          "(controller + FMU + recording)")
+    print(f"closed loop {scenario:<10} real time     : {figures['real_time_factor']:8.1f} x best, "
+          f"{figures['real_time_factor_median']:.1f} x median of {repeats} ({simulated:.0f} s simulated in "
+          f"{best:.2f} s wall; target >= {target:.0f}x: {figures['real_time_factor'] / target:.2f}x)")
     return figures

@@ -18,11 +18,9 @@ from pathlib import Path
 from types import UnionType
 from typing import Any, get_args, get_origin
 
-from fmu_src.variables import (AXES, NO_LIMIT, PAPER_INERTIA, PAPER_LINEAR_DRAG, PAPER_QUADRATIC_DRAG, TWIST,
-                               VARIABLES)
+from fmu_src.variables import AXES, NO_LIMIT, TWIST, VARIABLES
 
 SCENARIO_DIR = resources.files("bridge") / "scenarios"
-PAPER_PARAMETERS = PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG
 # FMU variables a scenario may set in [plant]: the physical parameters and the ocean current.
 # The limits tauMax_* belong to [actuators] (the controller reads them too); states to initial_*.
 PLANT_VARIABLES = {v.name: v for v in VARIABLES
@@ -239,13 +237,13 @@ def _table(cls, table: Mapping, where: str):
     for key in table:
         if key not in fields:
             raise _unknown(where, key, fields)
-    return cls(**{key: _value(fields[key], value, f"{where} {key}") for key, value in table.items()})
+    return cls(**{key: _value(value, fields[key].type, fields[key].metadata, f"{where} {key}")
+                  for key, value in table.items()})
 
 
-def _value(f: dataclasses.Field, value, where: str):
-    """`value` converted to the field's type and checked against its metadata, or ScenarioError."""
-    meta = f.metadata
-    types = get_args(f.type) if isinstance(f.type, UnionType) else (f.type,)
+def _value(value, annotation, meta: Mapping, where: str):
+    """`value` converted to the annotated type and checked against the key's metadata, or ScenarioError."""
+    types = get_args(annotation) if isinstance(annotation, UnionType) else (annotation,)
     errors = []
     for kind in (t for t in types if t is not type(None)):
         try:
@@ -300,15 +298,14 @@ def _plant(table: Mapping, where: str) -> PlantConfig:
     values, pose = {}, {}
     for key, value in table.items():
         if key in PLANT_VARIABLES:
-            values[key] = _convert_or_fail(value, f"{where} {key}")
             bounds = {"gt": 0.0} if key.startswith("M_") else {"ge": PLANT_VARIABLES[key].min}
-            _check_range(values[key], bounds, f"{where} {key}")
+            values[key] = _value(value, float, bounds, f"{where} {key}")
         elif key.startswith("tauMax_"):
             raise ScenarioError(f"{where} {key}: actuator limits go in [actuators] tau_max (the controller reads them too)")
         elif key in ("initial_position", "initial_quaternion"):
-            pose[key] = _value(_PLANT_KEYS[key], value, f"{where} {key}")
+            pose[key] = _value(value, _PLANT_KEYS[key].type, _PLANT_KEYS[key].metadata, f"{where} {key}")
         elif key == "initial_yaw_deg":
-            pose[key] = _convert_or_fail(value, f"{where} {key}")
+            pose[key] = _value(value, float, {}, f"{where} {key}")
         else:
             raise _unknown(where, key, [*PLANT_VARIABLES, *_PLANT_KEYS, "initial_yaw_deg"])
     if "initial_yaw_deg" in pose:
@@ -316,17 +313,12 @@ def _plant(table: Mapping, where: str) -> PlantConfig:
             raise ScenarioError(f"{where}: give initial_yaw_deg or initial_quaternion, not both")
         half = math.radians(pose.pop("initial_yaw_deg")) / 2.0  # the unwrapped heading: 360 deg more gives -q
         pose["initial_quaternion"] = (math.cos(half), 0.0, 0.0, math.sin(half))
-    quat = pose.get("initial_quaternion")
-    if quat is not None and abs(math.hypot(*quat) - 1.0) > 1e-9:
-        raise ScenarioError(f"{where} initial_quaternion: norm {math.hypot(*quat)!r} is not 1")
+    elif "initial_quaternion" in pose:  # written with a few digits it is unit to ~1e-4: normalise it
+        norm = math.hypot(*pose["initial_quaternion"])
+        if abs(norm - 1.0) > 1e-3:
+            raise ScenarioError(f"{where} initial_quaternion: norm {norm!r} is not 1")
+        pose["initial_quaternion"] = tuple(c / norm for c in pose["initial_quaternion"])
     return PlantConfig(values, **pose)
-
-
-def _convert_or_fail(value, where: str) -> float:
-    try:
-        return _convert(value, float, {})
-    except (TypeError, ValueError) as e:
-        raise ScenarioError(f"{where}: {e} (got {value!r})") from None
 
 
 def _check_together(s: Scenario):

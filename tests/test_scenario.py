@@ -1,6 +1,7 @@
 """Scenario files: shipped ones load, start where their trajectory starts, say which values are ours,
 and bad input is refused with an error naming the culprit."""
 
+import math
 import re
 import tomllib
 
@@ -123,3 +124,5 @@ def test_fmu_start_values_carry_the_plant_limits_and_pose(tmp_path):
     assert values["quat_w"] == pytest.approx(np.cos(np.radians(185)))  # the unwrapped heading: q(370 deg) = -q(10 deg)
     assert scenario.plant.parameters[0] == 300.0 and scenario.full_scale == (500.0, 2.0, 3.0, 4.0, 5.0, 6.0)
     assert tomllib.loads((SCENARIO_DIR / "paper_bgf.toml").read_text())  # shipped files are plain TOML
+    written = load_scenario(write(tmp_path, "[plant]\ninitial_quaternion = [0.7071, 0, 0, 0.7071]\n"))
+    assert math.hypot(*written.plant.initial_quaternion) == pytest.approx(1.0, abs=1e-15)  # normalised
