@@ -9,10 +9,7 @@ with C and D always taken at the *measured* nu, which keeps s^T C(nu) s = 0.
 
 import numpy as np
 
-from fmu_src.variables import PAPER_INERTIA, PAPER_LINEAR_DRAG, PAPER_QUADRATIC_DRAG
-
 N_PARAMETERS = 18
-PAPER_PARAMETERS = np.array(PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG)
 
 
 def regressor(nu, nu_r, nu_r_dot) -> np.ndarray:

@@ -12,8 +12,9 @@ from bridge.scenario import load_scenario
 from controller.closed_loop import simulate
 from controller.node import Controller, trajectory_from
 from controller.quaternion import quat_product, quat_yaw
-from controller.regressor import PAPER_PARAMETERS
+from fmu_src.variables import PAPER_INERTIA, PAPER_LINEAR_DRAG, PAPER_QUADRATIC_DRAG
 
+PAPER_PARAMETERS = np.array(PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG)  # a, paper eq. 20
 NAMES = [f"{group}{i}" for group in ("m", "dl", "dq") for i in range(1, 7)]
 EXCITED = ["m1", "m3", "m6", "dl1", "dl3", "dl6", "dq1", "dq3", "dq6"]
 

@@ -7,8 +7,10 @@ from bridge.plant import Plant
 from controller.prediction import FilteredRegressor, first_order_weights
 from controller.quaternion import (Jq_pinv, Rquat, Smtrx, Tquat, attitude_error_angle, quat_conj, quat_product,
                                    quat_yaw)
-from controller.regressor import N_PARAMETERS, PAPER_PARAMETERS, regressor, regressor0
+from controller.regressor import N_PARAMETERS, regressor, regressor0
 from fmu_src.variables import PAPER_INERTIA, PAPER_LINEAR_DRAG, PAPER_QUADRATIC_DRAG
+
+PAPER_PARAMETERS = np.array(PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG)  # a, paper eq. 20
 
 rng = np.random.default_rng(20260301)
 
@@ -70,8 +72,7 @@ def test_coriolis_is_skew_so_it_does_no_work(trial):
     assert s @ regressor(nu, s, np.zeros(6)) @ inertia_only == pytest.approx(0.0, abs=1e-10)  # s^T C(nu) s
 
 
-def test_paper_parameters_are_the_fmu_defaults():
-    assert PAPER_PARAMETERS.tolist() == list(PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG)
+def test_the_fmu_defaults_are_the_paper_parameters():
     assert PAPER_PARAMETERS.tolist() == [215, 265, 265, 40, 80, 80, 70, 100, 100, 30, 50, 50,
                                          100, 200, 200, 50, 100, 100]
 
