@@ -88,7 +88,7 @@ class FrameSplitter:
 
 
 class _UdpTransport:
-    """udpin:HOST:PORT listens and answers whoever last sent it a valid frame; udpout:HOST:PORT sends."""
+    """udpin:HOST:PORT listens and answers the peer its owner chose; udpout:HOST:PORT sends there."""
 
     stream = False
 
@@ -120,10 +120,9 @@ class _UdpTransport:
             return None
         return data
 
-    def accept_sender(self) -> None:
-        """The last datagram carried a valid frame: a listening end answers there from now on."""
+    def reply_to(self, address) -> None:
         if self.listening:
-            self.peer = self.last_sender
+            self.peer = address
 
     def write(self, data: bytes) -> None:
         if self.peer is not None:
@@ -154,7 +153,9 @@ class _MavutilTransport:
         data = self.conn.recv(4096)
         return bytes(data) if data else None
 
-    def accept_sender(self) -> None:
+    last_sender = None
+
+    def reply_to(self, address) -> None:
         pass
 
     def write(self, data: bytes) -> None:
@@ -178,8 +179,10 @@ class Link:
     """A MAVLink 2 endpoint with our system/component ids.
 
     `receive(timeout)` waits up to `timeout` seconds for data, then drains everything waiting and
-    returns the valid messages; `rejected` counts the rest by reason, `received`/`sent` by type,
-    `sequence_gaps` the frames a peer's sequence numbers say were lost.
+    returns the valid messages, each tagged with the `address` it came from; `rejected` counts the
+    rest by reason, `received`/`sent` by type, `sequence_gaps` the frames a peer's sequence numbers
+    say were lost. A listening (udpin) link sends nowhere until its owner calls `reply_to(address)`
+    for a sender it trusts: a stray datagram cannot divert the vehicle's telemetry.
     """
 
     def __init__(self, url: str, *, system: int, component: int, on_frame: FrameHook | None = None):
@@ -211,12 +214,16 @@ class Link:
             valid, reasons = self.splitter.feed(data)
             self.rejected.update(reasons[:1] if not self.transport.stream else reasons)
             if valid:
-                self.transport.accept_sender()
                 self.last_receive_wall = time.monotonic()
             for message in valid:
+                message.address = self.transport.last_sender
                 self._count(message)
                 messages.append(message)
         return messages
+
+    def reply_to(self, address) -> None:
+        """Where a listening link sends from now on (ignored by links with a fixed peer)."""
+        self.transport.reply_to(address)
 
     def _count(self, message) -> None:
         self.received[message.get_type()] += 1

@@ -48,7 +48,9 @@ def packed(message, system=255, component=190) -> bytes:
 def test_state_and_command_round_trip_in_float32(pair):
     vehicle, controller, _, frames = pair
     controller.send(wire.heartbeat(controller.mav, vehicle=False))
-    assert [m.get_type() for m in receive_one(vehicle)] == ["HEARTBEAT"]  # the vehicle learns where to answer
+    hello = receive_one(vehicle)
+    assert [m.get_type() for m in hello] == ["HEARTBEAT"]
+    vehicle.reply_to(hello[0].address)  # the vehicle answers only where its owner says
     pos, quat, nu = np.array([10.0, -3.25, 1.5]), np.array([0.6, 0.0, 0.0, 0.8]), np.array([1.1, 0, -0.2, 0, 0.01, 0.4])
     vehicle.send(wire.odometry(wire.usec(12.34), pos, quat, nu))
     time_usec, pos2, quat2, nu2 = wire.state_from_odometry(receive_one(controller)[0])
