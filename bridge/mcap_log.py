@@ -38,7 +38,7 @@ from pathlib import Path
 
 import numpy as np
 import orjson
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from . import foxglove
 from .log_topics import TOPICS
@@ -123,14 +123,21 @@ class RunLog:
     `dialect` and `mavlink_version` name the MAVLink dialect of the frames (channel metadata, and the
     message classes of `mavlink_topics`: (direction, MSGNAME) pairs registered at open; other message
     types get their channel on first use). `link` adds channel metadata to both `/mavlink/raw`
-    channels (e.g. local and remote addresses). `background=False` writes on the caller's thread
-    (for benchmarks and tools).
+    channels (e.g. local and remote addresses).
+
+    `background` says who writes: True, the writer thread; False, the caller at each call (tools,
+    benchmarks); "idle", the caller, but later: calls only queue, and the owner's loop calls `work()`
+    whenever it would otherwise wait (the lockstep processes do, from `Link.receive`). That keeps the
+    writing off the critical path without a second thread contending for the GIL, which costs a
+    waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
                  mavlink_version: int = 2, link: Mapping[str, str] | None = None,
                  mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
-                 flush_interval: float = 0.25, max_queue: int = 4096, background: bool = True):
+                 flush_interval: float = 0.25, max_queue: int = 4096, background: bool | str = True):
+        if background not in (True, False, "idle"):
+            raise ValueError(f"background must be True, False or 'idle', not {background!r}")
         if mavlink_topics:  # resolved first: a misspelt name fails before a file is made
             module = importlib.import_module(f"pymavlink.dialects.v{mavlink_version}0.{dialect}")
             classes = {cls.msgname: cls for cls in module.mavlink_map.values()}
@@ -146,7 +153,8 @@ class RunLog:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = Writer(self._file, chunk_size=chunk_size)
+        # lz4, not mcap's default zstd: closing a chunk then costs well under a millisecond of the loop
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4)
         self._writer.start(library=f"uuv-cosim {_versions().get('uuv-cosim', '?')} {process}")
         self._schemas: dict[str, int] = {}
         self._channels: dict[object, int] = {}
@@ -172,7 +180,8 @@ class RunLog:
         self._last_flush = time.monotonic()
 
         self._thread = None
-        if background:
+        self._idle = background == "idle"
+        if background is True:
             self._thread = threading.Thread(target=self._run, name=f"RunLog {self.path.name}", daemon=True)
             self._thread.start()
         _OPEN.add(self)
@@ -182,20 +191,36 @@ class RunLog:
         if self._stopped:
             raise RunLogError(f"{self.path}: log is closed" if self._error is None else
                               f"{self.path}: log writer failed: {self._error!r}") from self._error
-        if self._thread is None:
+        if self._thread is None and not self._idle:
             handler(sim_ns, time.time_ns(), payload)
             self._maybe_flush()
             return
         if len(self._queue) >= self._max_queue:
             self._wait_for_room()
         self._queue.append((handler, sim_ns, time.time_ns(), payload))
+        if self._idle:
+            self._maybe_flush()
+
+    def work(self) -> bool:
+        """Idle mode: write one queued entry (and flush when due); True while more are queued."""
+        if self._queue:
+            handler, sim_ns, wall_ns, payload = self._queue.popleft()
+            handler(sim_ns, wall_ns, payload)
+        self._maybe_flush()
+        return bool(self._queue)
 
     def _wait_for_room(self) -> None:
-        """Block (never drop) until the writer has drained a quarter of the queue."""
+        """Block (never drop) until the writer has drained a quarter of the queue (in idle mode, the
+        caller drains it)."""
         start = time.perf_counter()
         self.stats["queue_waits"] += 1
-        while len(self._queue) > self._max_queue * 3 // 4 and self._thread.is_alive():
-            time.sleep(0.0005)
+        while len(self._queue) > self._max_queue * 3 // 4:
+            if self._idle:
+                self.work()
+            elif self._thread.is_alive():
+                time.sleep(0.0005)
+            else:
+                break
         self.stats["queue_wait_s"] += time.perf_counter() - start
 
     def mavlink(self, direction: str, msg, sim_ns: int, frame: bytes | None = None) -> None:
@@ -360,6 +385,11 @@ class RunLog:
             return
         self._stopped = True
         if self._thread is None:
+            try:
+                while self._queue:
+                    self.work()
+            except Exception as e:  # reported below; the file is still finished
+                self._error = e
             self._finish()
         else:
             self._thread.join()
