@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 DIALECT = "ardupilotmega"
 MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
 UDP_MAX = 65535
+SPIN_S = 0.002  # how long a wait polls before it sleeps
 
 FrameHook = Callable[[str, bytes, object], None]  # (direction "in"|"out", frame bytes, message)
 
@@ -185,8 +186,10 @@ class Link:
     for a sender it trusts: a stray datagram cannot divert the vehicle's telemetry.
     """
 
-    def __init__(self, url: str, *, system: int, component: int, on_frame: FrameHook | None = None):
+    def __init__(self, url: str, *, system: int, component: int, on_frame: FrameHook | None = None,
+                 on_idle: Callable[[], bool] | None = None):
         self.url = url
+        self.on_idle = on_idle  # called while waiting, one unit of work a call; True while work remains
         self.transport = _transport(url)
         self.mav = dialect.MAVLink(self.transport, srcSystem=system, srcComponent=component)
         self.splitter = FrameSplitter(self.mav, self.transport.stream)
@@ -208,7 +211,7 @@ class Link:
 
     def receive(self, timeout: float = 0.0) -> list:
         if timeout > 0:
-            select.select([self.transport], [], [], timeout)
+            self._wait(timeout)
         messages = []
         while (data := self.transport.read()) is not None:
             valid, reasons = self.splitter.feed(data)
@@ -220,6 +223,22 @@ class Link:
                 self._count(message)
                 messages.append(message)
         return messages
+
+    def _wait(self, timeout: float) -> None:
+        """Until data arrives or `timeout` passes: the owner's idle work first, then a short spin,
+        then sleep. The spin keeps a lockstep peer's answer from paying for a wake-up: on this
+        kind of VM a cross-CPU wake-up costs ~40 us and leaves the caches cold."""
+        now = time.monotonic()
+        deadline, spin_until = now + timeout, now + min(timeout, SPIN_S)
+        fd = [self.transport]
+        while not select.select(fd, [], [], 0)[0]:
+            if self.on_idle is not None and self.on_idle():
+                continue
+            now = time.monotonic()
+            if now >= spin_until:
+                if deadline > now:
+                    select.select(fd, [], [], deadline - now)
+                return
 
     def reply_to(self, address) -> None:
         """Where a listening link sends from now on (ignored by links with a fixed peer)."""
