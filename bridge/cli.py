@@ -1,7 +1,9 @@
 """The `uuv` command line: one entry point, one sub-command per job."""
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 
 def _fmu_build(args) -> int:
@@ -17,25 +19,70 @@ def _bench_fmu(args) -> int:
     return 0
 
 
-def _simulate(args) -> int:
-    import json
+def _scenario(args):
+    from .scenario import load_scenario
+    return load_scenario(args.scenario, {"run.duration": args.duration} if args.duration is not None else None)
 
-    from .controller_plugin import load
-    from .plant import PlantError, plant_from_scenario
-    from .scenario import ScenarioError, load_scenario
-    try:
-        scenario = load_scenario(args.scenario, {"run.duration": args.duration} if args.duration is not None else None)
-        with plant_from_scenario(scenario) as plant:
-            summary = load("closed_loop")(scenario, plant).summary()
-    except (ScenarioError, PlantError, LookupError) as e:
-        print(f"uuv simulate: error: {e}", file=sys.stderr)
-        return 2
-    _print_summary(summary)
-    if args.json:
-        with open(args.json, "w") as f:
+
+def _write_json(path, summary: dict) -> None:
+    if path:
+        with open(path, "w") as f:
             json.dump(summary, f, indent=2)
-        print(f"wrote {args.json}")
+        print(f"wrote {path}")
+
+
+def _simulate(args) -> int:
+    from .controller_plugin import load
+    from .plant import plant_from_scenario
+    scenario = _scenario(args)
+    with plant_from_scenario(scenario) as plant:
+        summary = load("closed_loop")(scenario, plant).summary()
+    _print_summary(summary)
+    _write_json(args.json, summary)
     return 0
+
+
+def _bridge(args) -> int:
+    from .vehicle import Bridge, Timing
+    timing = Timing(command_timeout=args.command_timeout, connect_timeout=args.connect_timeout)
+    return Bridge(_scenario(args), args.mavlink, args.log, realtime=args.realtime, rate=args.rate, timing=timing,
+                  summary_path=args.summary).run()
+
+
+def _controller(args) -> int:
+    from .controller_plugin import load
+    return load("process")(_scenario(args), args.mavlink, args.log, summary_path=args.summary,
+                           state_timeout=args.state_timeout, connect_timeout=args.connect_timeout)
+
+
+def _run(args) -> int:
+    from .launcher import default_run_dir, launch
+    scenario = _scenario(args)
+    out = Path(args.out) if args.out else default_run_dir(scenario)
+    summary = launch(scenario, out, duration=args.duration, realtime=args.realtime, rate=args.rate)
+    _print_run_summary(summary)
+    _write_json(args.json or out / "summary.json", summary)
+    return summary["exit_code"]
+
+
+def _print_run_summary(s: dict) -> None:
+    if "rms_position_error_m" in s:
+        _print_summary(s)
+    rtf = s["real_time_factor"]
+    print(f"  over MAVLink ({s['mode']}): {s['wall_s']:.2f} s wall for the run, loop {s['loop_wall_s']:.2f} s"
+          + (f" = {rtf:.1f}x real time" if rtf else ""))
+    for who in ("bridge", "controller"):
+        sent, received = s["messages_sent"][who], s["messages_received"][who]
+        print(f"  {who:<10} exit {s['exit_codes'][who]} ({s['outcome'][who]}): sent {sum(sent.values())}, "
+              f"received {sum(received.values())} messages; log {s['log_files'][who]}")
+        problems = {k: v for k, v in s["counters"][who].items() if v}
+        if problems:
+            print(f"  {'':<10} counters: {problems}")
+    if s.get("round_trip_ms"):
+        rtt = s["round_trip_ms"]
+        print(f"  state -> command round trip: median {rtt['median']:.3f} ms, p99 {rtt['p99']:.3f} ms, "
+              f"max {rtt['max']:.3f} ms")
+    print("run " + ("succeeded" if s["exit_code"] == 0 else "FAILED"))
 
 
 def _print_summary(summary: dict) -> None:
@@ -103,12 +150,79 @@ def parser() -> argparse.ArgumentParser:
                           help="reference seconds to fly, instead of the scenario's [run] duration")
     simulate.add_argument("--json", metavar="FILE", help="also write the summary as JSON to FILE")
     simulate.set_defaults(run=_simulate)
+
+    from . import wire
+    run = commands.add_parser(
+        "run", help="the main job: fly a scenario with the bridge and the controller as two processes over MAVLink",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Start `uuv bridge` (the plant FMU as a MAVLink vehicle) and `uuv controller` (the adaptive "
+        "controller) as two processes on loopback UDP, fly SCENARIO to its end in lockstep (or in real time), "
+        "and print a summary: tracking errors, peak wrench, wall time, real-time factor, message counts, log "
+        "files. Each process writes an MCAP log of every message it sent and received.\n\n"
+        f"Shipped scenarios: {', '.join(shipped_scenarios())}.")
+    run.add_argument("scenario", metavar="SCENARIO", nargs="?", default="paper_bgf",
+                     help="a shipped scenario name or a path to a TOML file (default: %(default)s)")
+    run.add_argument("--duration", type=float, metavar="S",
+                     help="reference seconds to fly; longer than the scenario's keeps flying (the spiral "
+                     "continues, station keeping holds)")
+    run.add_argument("--out", metavar="DIR", help="folder for the logs and summaries (default: "
+                     "logs/<timestamp>-<scenario>/)")
+    run.add_argument("--json", metavar="FILE", help="write the summary as JSON to FILE (default: DIR/summary.json)")
+    _add_realtime(run)
+    run.set_defaults(run=_run)
+
+    bridge = commands.add_parser(
+        "bridge", help="serve the plant FMU as a MAVLink vehicle (sim profile) for one run",
+        description="Load the plant FMU of SCENARIO and serve it as a MAVLink vehicle: HEARTBEAT (submarine), "
+        "ODOMETRY with time_usec = simulation time, and HIL_ACTUATOR_CONTROLS in. Lockstep: step k waits for "
+        "the command stamped with step k's time. The run ends when the controller disarms the vehicle. "
+        "Exit codes: 0 complete, 2 error, 3 failsafe (controller silent), 4 no controller, 5 time limit.")
+    _add_process_arguments(bridge, wire.DEFAULT_BRIDGE_URL, "bridge.mcap")
+    bridge.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
+                        help="no valid command for S seconds: failsafe (zero wrench) (default: %(default)s)")
+    _add_realtime(bridge)
+    bridge.set_defaults(run=_bridge)
+
+    controller = commands.add_parser(
+        "controller", help="run the adaptive controller against a MAVLink vehicle",
+        description="Connect to a vehicle with any pymavlink connection string (udpout:HOST:PORT, tcp:HOST:PORT, "
+        "a serial device), wait for its HEARTBEAT, and answer each ODOMETRY with HIL_ACTUATOR_CONTROLS "
+        "computed by SCENARIO's law and trajectory scaler. Its clock is the vehicle's time. When the reference "
+        "is flown it disarms the vehicle; if the vehicle falls silent it sends a neutral command and stops.")
+    _add_process_arguments(controller, wire.DEFAULT_CONTROLLER_URL, "controller.mcap")
+    controller.add_argument("--state-timeout", type=float, default=10.0, metavar="S",
+                            help="no state for S seconds: neutral command and stop (default: %(default)s)")
+    controller.set_defaults(run=_controller)
     return p
 
 
+def _add_process_arguments(p, url: str, log: str) -> None:
+    p.add_argument("--scenario", required=True, help="a shipped scenario name or a path to a TOML file")
+    p.add_argument("--mavlink", default=url, metavar="URL", help="MAVLink connection (default: %(default)s)")
+    p.add_argument("--log", default=log, metavar="FILE", help="MCAP log to write (default: %(default)s)")
+    p.add_argument("--summary", metavar="FILE", help="write this process's summary as JSON to FILE")
+    p.add_argument("--duration", type=float, metavar="S", help="reference seconds to fly (default: the scenario's)")
+    p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
+                   help="how long to wait for the peer's first HEARTBEAT (default: %(default)s)")
+
+
+def _add_realtime(p) -> None:
+    p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock instead of lockstep")
+    p.add_argument("--rate", type=float, default=1.0, metavar="R",
+                   help="with --realtime: simulated seconds per wall second (default: %(default)s)")
+
+
 def main(argv=None) -> int:
+    from .fmu import FmuBuildError
+    from .link import LinkError
+    from .plant import PlantError
+    from .scenario import ScenarioError
     args = parser().parse_args(argv)
-    return args.run(args)
+    try:
+        return args.run(args)
+    except (ScenarioError, PlantError, FmuBuildError, LinkError, LookupError) as e:
+        print(f"uuv {args.command}: error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -1,0 +1,112 @@
+"""`uuv run`: a scenario flown by two real processes over MAVLink/UDP on loopback, logged to MCAP.
+
+Starts `uuv bridge` (the plant FMU as a vehicle) and `uuv controller` (the law, found through the
+`uuv.controller` entry points), waits for both, and merges their summaries: the tracking figures of
+`uuv simulate`, plus message counts, wall time, real-time factor and the log files.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from .scenario import Scenario
+
+GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def default_run_dir(scenario: Scenario, root: str | os.PathLike = "logs") -> Path:
+    return Path(root) / f"{datetime.now():%Y%m%d-%H%M%S}-{scenario.name}"
+
+
+def _uuv(*args) -> list[str]:
+    return [sys.executable, "-m", "bridge.cli", *map(str, args)]
+
+
+def launch(scenario: Scenario, out: Path, *, duration: float | None = None, realtime: bool = False,
+           rate: float = 1.0, extra_bridge_args=(), extra_controller_args=()) -> dict:
+    """Run both processes to the end; returns the merged summary (its `exit_code` 0 on success)."""
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_udp_port()
+    common = ["--scenario", scenario.source] + (["--duration", duration] if duration is not None else [])
+    files = {name: out / f"{name}.mcap" for name in ("bridge", "controller")}
+    summaries = {name: out / f"{name}_summary.json" for name in ("bridge", "controller")}
+    commands = {
+        "bridge": _uuv("bridge", *common, "--mavlink", f"udpin:127.0.0.1:{port}", "--log", files["bridge"],
+                       "--summary", summaries["bridge"], *(["--realtime", "--rate", rate] if realtime else []),
+                       *extra_bridge_args),
+        "controller": _uuv("controller", *common, "--mavlink", f"udpout:127.0.0.1:{port}", "--log",
+                           files["controller"], "--summary", summaries["controller"], *extra_controller_args),
+    }
+    start = time.perf_counter()
+    processes = {name: subprocess.Popen(command) for name, command in commands.items()}
+    try:
+        codes = _wait(processes)
+    except KeyboardInterrupt:
+        for p in processes.values():
+            p.send_signal(signal.SIGINT)
+        codes = _wait(processes)
+    wall = time.perf_counter() - start
+    return merge(scenario, codes, {n: _read(p) for n, p in summaries.items()}, files, wall)
+
+
+def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:
+    """Both exit codes; once one has ended the other gets GRACE_S, then SIGTERM, then SIGKILL."""
+    while all(p.poll() is None for p in processes.values()):
+        time.sleep(0.05)
+    for p in processes.values():
+        try:
+            p.wait(GRACE_S)
+        except subprocess.TimeoutExpired:
+            p.terminate()
+            try:
+                p.wait(5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    return {name: p.returncode for name, p in processes.items()}
+
+
+def _read(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def merge(scenario: Scenario, codes: dict[str, int], summaries: dict[str, dict], files: dict[str, Path],
+          wall: float) -> dict:
+    bridge, controller = summaries["bridge"], summaries["controller"]
+    tracking = controller.get("tracking", {})
+    sim_time = bridge.get("sim_time_s", 0.0)
+    ok = codes == {"bridge": 0, "controller": 0} and bridge.get("outcome") == "complete"
+    loop_wall = bridge.get("loop_wall_s") or wall
+    return {
+        **tracking,
+        "scenario": scenario.name,
+        "wall_s": wall,
+        "loop_wall_s": loop_wall,
+        "real_time_factor": sim_time / loop_wall if loop_wall else None,
+        "mode": bridge.get("mode"),
+        "exit_code": 0 if ok else 1,
+        "exit_codes": codes,
+        "outcome": {"bridge": bridge.get("outcome", "no summary"), "controller": controller.get("outcome", "no summary")},
+        "messages_sent": {"bridge": bridge.get("messages_sent", {}), "controller": controller.get("messages_sent", {})},
+        "messages_received": {"bridge": bridge.get("messages_received", {}),
+                              "controller": controller.get("messages_received", {})},
+        "counters": {"bridge": bridge.get("counters", {}), "controller": controller.get("counters", {})},
+        "round_trip_ms": bridge.get("round_trip_ms"),
+        "step_lateness_ms": bridge.get("step_lateness_ms"),
+        "log_files": {name: str(path) for name, path in files.items()},
+    }

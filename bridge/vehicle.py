@@ -1,0 +1,343 @@
+"""The bridge process: the plant FMU served as a MAVLink vehicle (contract 2, sim profile).
+
+Lockstep (default): publish the state of step k (ODOMETRY, time_usec = t_k), wait for the
+HIL_ACTUATOR_CONTROLS stamped t_k, apply it, doStep, repeat -- deterministic, as fast as the two
+processes allow. A lost datagram is covered by re-sending the state (bounded retries); a controller
+silent for `command_timeout` gets the failsafe (zero wrench, STATUSTEXT, logged event) and ends the
+run with EXIT_FAILSAFE. Real time (`realtime=True`): step k happens at wall time k dt / rate; the
+latest command for the step is applied, the previous one held if it is late, and the failsafe
+engages while the controller is silent and releases when it is back.
+
+The run ends when the controller disarms (COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, param1 = 0:
+its reference is flown), at the scenario's time limit, or on a failsafe. Input that breaks the
+contract (garbage, NaN, a stale or future time_usec, a wrong source) is counted by reason and never
+reaches the plant.
+"""
+
+import json
+import math
+import os
+import signal
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from . import wire
+from .link import Link
+from .mcap_log import RunLog, install_signal_handlers
+from .plant import PlantError, plant_from_scenario
+from .scenario import Scenario
+
+EXIT_OK, EXIT_ERROR, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 2, 3, 4, 5
+COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
+HEARTBEAT_PERIOD = 1.0  # s wall
+DISARMED = "disarmed"  # the controller ended the run
+
+
+@dataclass(frozen=True)
+class Command:
+    time_usec: int
+    wrench: np.ndarray
+
+
+@dataclass
+class Timing:
+    """Wall-clock limits of the link (s). Defaults tolerate a loaded CI machine."""
+    connect_timeout: float = 30.0  # waiting for the controller's first HEARTBEAT
+    command_timeout: float = 5.0  # no valid command for this long: failsafe
+    resend_interval: float = 0.2  # lockstep: re-send the state this often while waiting
+    failsafe_exit: float = 10.0  # real time: a failsafe this long ends the run
+
+
+@dataclass
+class Stats:
+    retries: int = 0
+    failsafes: int = 0
+    late_commands: int = 0
+    rejected: Counter = field(default_factory=Counter)  # contract-level, by reason
+    round_trip_s: list = field(default_factory=list)  # state sent -> its command received
+    step_lateness_s: list = field(default_factory=list)  # real time: how late each step started
+
+
+class Bridge:
+    """One run of a scenario's plant behind a MAVLink endpoint."""
+
+    def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
+                 timing: Timing | None = None, summary_path=None):
+        if not rate > 0:
+            raise ValueError(f"rate must be > 0, got {rate}")
+        self.scenario, self.url, self.realtime, self.rate = scenario, url, realtime, rate
+        self.timing = timing or Timing()
+        self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
+        self.dt = scenario.run.dt
+        self.full_scale = np.array(scenario.full_scale)
+        self.stats = Stats()
+        self.k = 0
+        self.commander = None  # (sysid, compid) of the controller, fixed by its first HEARTBEAT
+        self.outcome = "running"
+        self.current = [scenario.plant.value(f"current_{c}") for c in "NED"]
+        self._next_heartbeat = 0.0
+        self._next_counters_ns = 0
+        self._failsafe_on = False
+        self._applied_usec = -1
+        self._last_command_wall = None
+        self._attached_wall = None
+        self._loop_start = None
+        self._wrench_log = None
+
+    # -- time ----------------------------------------------------------------------------------------
+    @property
+    def t_usec(self) -> int:
+        return wire.usec(self.k * self.dt)
+
+    def sim_ns(self) -> int:
+        return self.t_usec * 1000
+
+    # -- the run -------------------------------------------------------------------------------------
+    def run(self) -> int:
+        install_signal_handlers()
+        self.log = RunLog(self.log_path, "bridge", link={"url": self.url, "profile": "sim"}, background="idle")
+        code = EXIT_ERROR
+        try:
+            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
+            self.link = Link(self.url, system=wire.VEHICLE_SYSTEM, component=wire.VEHICLE_COMPONENT,
+                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
+            try:
+                with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
+                    self.log.fmu(self.plant.guid, path=str(self.plant.fmu_files.fmu))
+                    code = self._serve()
+            finally:
+                self._finish(code)
+                self.link.close()
+        except (KeyboardInterrupt, SystemExit) as stop:
+            self.outcome = "interrupted"
+            code = 128 + signal.SIGINT if isinstance(stop, KeyboardInterrupt) else stop.code
+        except PlantError as e:
+            self._event("error", f"plant FMU error: {e}")
+            self.outcome, code = f"plant error: {e}", EXIT_ERROR
+        finally:
+            self.log.close()
+        return code
+
+    def _serve(self) -> int:
+        if not self._wait_for_controller():
+            self.outcome = "no controller"
+            return EXIT_NO_CONTROLLER
+        self._event("info", f"controller {self.commander} attached; flying {self.scenario.name} "
+                            f"{'in real time x%g' % self.rate if self.realtime else 'in lockstep'}")
+        limit_steps = math.floor(self.scenario.run.time_limit / self.dt + 1e-9) + 1
+        wall_start = self._loop_start = time.monotonic()
+        wrench = np.zeros(6)
+        while self.k <= limit_steps:
+            sent = self._publish_state()
+            if self.realtime:
+                deadline = wall_start + (self.k + 1) * self.dt / self.rate
+                self.stats.step_lateness_s.append(max(0.0, time.monotonic() - (deadline - self.dt / self.rate)))
+                command = self._command_realtime(deadline, wrench)
+            else:
+                command = self._command_lockstep(sent)
+            if command is DISARMED:
+                self.outcome = "complete"
+                return EXIT_OK
+            if command is None:  # the failsafe is applied for one last step, then the run ends
+                self.outcome = "failsafe"
+                self._step(np.zeros(6))
+                return EXIT_FAILSAFE
+            wrench = command
+            self._step(wrench)
+        self.outcome = "time limit"
+        self._event("error", f"time limit {self.scenario.run.time_limit} s reached before the controller ended the run")
+        return EXIT_TIME_LIMIT
+
+    def _step(self, wrench: np.ndarray) -> None:
+        self.plant.set_wrench(wrench)
+        self.plant.step(self.dt)
+        self._wrench_log = ({"time": self.k * self.dt, "requested": wrench, "applied": self.plant.outputs[16:22].copy()},
+                            self.sim_ns())
+        self.k += 1
+
+    def _wait_for_controller(self) -> bool:
+        deadline = time.monotonic() + self.timing.connect_timeout
+        while time.monotonic() < deadline:
+            for msg in self.link.receive(0.1):
+                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
+                    self.commander = (msg.get_srcSystem(), msg.get_srcComponent())
+                    self.link.reply_to(msg.address)
+                    self._heartbeat(force=True)
+                    self._attached_wall = time.monotonic()
+                    return True
+                self._refuse("unexpected_message")
+        self._event("error", f"no controller HEARTBEAT on {self.url} within {self.timing.connect_timeout} s")
+        return False
+
+    # -- one step's exchange -----------------------------------------------------------------------------
+    def _publish_state(self):
+        out = self.plant.outputs
+        pos, quat, nu = out[0:3], out[3:7], out[7:13]
+        sim_ns = self.sim_ns()
+        sent = time.monotonic()
+        self.link.send(wire.odometry(self.t_usec, pos, quat, nu))
+        if self._wrench_log is not None:  # the last step's, logged after the new state is out
+            self.log.publish("/plant/wrench", *self._wrench_log)
+            self._wrench_log = None
+        self.log.publish("/plant/state", {"time": self.k * self.dt, "pos": pos, "quat": quat, "nu": nu,
+                                          "nu_dot": out[22:28], "euler": out[13:16],
+                                          "current": self.current, "error_code": self.plant.error_code},
+                         sim_ns)
+        self.log.vehicle_pose(sim_ns, pos, quat)
+        if sim_ns >= self._next_counters_ns:
+            self._publish_counters()
+            self._next_counters_ns = sim_ns + COUNTERS_PERIOD_NS
+        self._heartbeat()
+        return sent
+
+    def _command_lockstep(self, sent: float):
+        """The wrench commanded for this step, DISARMED, or None after the failsafe."""
+        now = time.monotonic()
+        deadline, resend = now + self.timing.command_timeout, now + self.timing.resend_interval
+        while True:
+            for msg in self.link.receive(max(0.0, min(deadline, resend) - time.monotonic())):
+                result = self._handle(msg)
+                if result is DISARMED:
+                    return result
+                if result is not None:
+                    if result.time_usec == self.t_usec:
+                        self.stats.round_trip_s.append(time.monotonic() - sent)
+                        return result.wrench
+                    self._refuse("stale_time")
+            now = time.monotonic()
+            if now >= deadline:
+                self._failsafe()
+                return None
+            if now >= resend:
+                self.stats.retries += 1
+                out = self.plant.outputs
+                self.link.send(wire.odometry(self.t_usec, out[0:3], out[3:7], out[7:13]))
+                resend = now + self.timing.resend_interval
+            self._heartbeat()
+
+    def _command_realtime(self, deadline: float, held: np.ndarray):
+        """Until this step's wall deadline: the command for this step, else the newest late one,
+        else the held wrench; zero (failsafe) while the controller is silent."""
+        newest = None
+        while True:
+            for msg in self.link.receive(max(0.0, deadline - time.monotonic())):
+                result = self._handle(msg)
+                if result is DISARMED:
+                    return result
+                if result is not None and (newest is None or result.time_usec > newest.time_usec):
+                    newest = result
+            if time.monotonic() >= deadline:
+                break
+        if newest is not None and newest.time_usec > self._applied_usec:
+            self._release_failsafe()
+            if newest.time_usec < self.t_usec:
+                self.stats.late_commands += 1
+            self._applied_usec = newest.time_usec
+            return newest.wrench
+        silent = time.monotonic() - (self._last_command_wall or self._attached_wall)
+        if silent < self.timing.command_timeout:
+            return held
+        if not self._failsafe_on:
+            self._failsafe()
+        return None if silent >= self.timing.command_timeout + self.timing.failsafe_exit else np.zeros(6)
+
+    def _failsafe(self) -> None:
+        self._failsafe_on = True
+        self.stats.failsafes += 1
+        self._event("error", f"failsafe: no valid command for {self.timing.command_timeout:g} s at t = "
+                             f"{self.k * self.dt:.2f} s; wrench zeroed")
+
+    def _release_failsafe(self) -> None:
+        if self._failsafe_on:
+            self._failsafe_on = False
+            self._event("warning", f"controller back at t = {self.k * self.dt:.2f} s; failsafe released")
+
+    def _handle(self, msg):
+        """A received message: a valid `Command` (any step), DISARMED, or None (refused or no command)."""
+        kind, source = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT":
+            if source == self.commander:
+                self.link.reply_to(msg.address)  # a restarted controller may come back on a new port
+            return None
+        if source != self.commander:
+            return self._refuse("wrong_source")
+        if kind == "HIL_ACTUATOR_CONTROLS":
+            if msg.time_usec > self.t_usec:
+                return self._refuse("future_time")
+            try:
+                wrench = wire.wrench_from_actuator_controls(msg, self.full_scale)
+            except wire.WireError as e:
+                return self._refuse(e.reason)
+            self._last_command_wall = time.monotonic()
+            return Command(msg.time_usec, wrench)
+        if kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.target_system != wire.VEHICLE_SYSTEM:
+                return self._refuse("wrong_target")
+            self.link.send(mavlink.MAVLink_command_ack_message(msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
+                                                               *source))
+            if msg.param1 == 0:
+                self._event("info", f"controller disarmed at t = {self.k * self.dt:.2f} s: run complete")
+                return DISARMED
+            return None
+        return self._refuse("unexpected_message")
+
+    def _refuse(self, reason: str):
+        self.stats.rejected[reason] += 1
+        return None
+
+    # -- reporting --------------------------------------------------------------------------------------
+    def _heartbeat(self, force: bool = False, active: bool = True) -> None:
+        now = time.monotonic()
+        if force or now >= self._next_heartbeat:
+            self.link.send(wire.heartbeat(self.link.mav, vehicle=True, active=active))
+            self._next_heartbeat = now + HEARTBEAT_PERIOD
+
+    def _event(self, level: str, text: str) -> None:
+        """A warning or event: STATUSTEXT on the link (if open) and /log."""
+        self.log.text(self.sim_ns(), level, text)
+        if getattr(self, "link", None) is not None and self.commander is not None:
+            severity = {"info": mavlink.MAV_SEVERITY_INFO, "warning": mavlink.MAV_SEVERITY_WARNING}.get(
+                level, mavlink.MAV_SEVERITY_ERROR)
+            self.link.send(wire.statustext(text, severity))
+
+    def counters(self) -> dict[str, int]:
+        link = self.link
+        return {"retries": self.stats.retries, "failsafes": self.stats.failsafes,
+                "late_commands": self.stats.late_commands, "sequence_gaps": link.sequence_gaps,
+                **{f"rejected_frame_{k}": v for k, v in link.rejected.items()},
+                **{f"rejected_{k}": v for k, v in self.stats.rejected.items()}}
+
+    def _publish_counters(self) -> None:
+        self.log.publish("/counters", self.counters(), self.sim_ns())
+
+    def _finish(self, code: int) -> None:
+        if self._wrench_log is not None:
+            self.log.publish("/plant/wrench", *self._wrench_log)
+        if self.commander is not None:
+            self._heartbeat(force=True, active=False)
+        self._publish_counters()
+        self.log.text(self.sim_ns(), "info" if code == EXIT_OK else "error",
+                      f"bridge ends: {self.outcome} (exit {code}) at t = {self.k * self.dt:.2f} s")
+        if self.summary_path:
+            self.summary_path.write_text(json.dumps(self.summary(code), indent=2))
+
+    def summary(self, code: int) -> dict:
+        rtt = np.array(self.stats.round_trip_s or [math.nan])
+        late = np.array(self.stats.step_lateness_s or [0.0])
+        return {
+            "process": "bridge", "pid": os.getpid(), "exit_code": code, "outcome": self.outcome,
+            "steps": self.k, "sim_time_s": self.k * self.dt, "mode": "realtime" if self.realtime else "lockstep",
+            "loop_wall_s": time.monotonic() - self._loop_start if self._loop_start else None,
+            "rate": self.rate, "messages_sent": dict(self.link.sent), "messages_received": dict(self.link.received),
+            "counters": self.counters(),
+            "round_trip_ms": {"median": float(np.median(rtt) * 1e3), "p99": float(np.percentile(rtt, 99) * 1e3),
+                              "max": float(rtt.max() * 1e3)},
+            "step_lateness_ms": {"median": float(np.median(late) * 1e3), "p99": float(np.percentile(late, 99) * 1e3),
+                                 "max": float(late.max() * 1e3)},
+            "log_file": str(self.log_path),
+        }

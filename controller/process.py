@@ -1,0 +1,234 @@
+"""The controller process: a scenario's `Controller` flying a MAVLink vehicle (contract 2, sim profile).
+
+It connects with any pymavlink connection string, announces itself with a GCS HEARTBEAT until the
+vehicle's HEARTBEAT (MAV_TYPE_SUBMARINE) arrives, then answers every new ODOMETRY with one
+HIL_ACTUATOR_CONTROLS echoing its time_usec. Its only clock is the vehicle's time_usec, so a run
+over MAVLink computes what `closed_loop.simulate` computes, up to float32 on the wire. A repeated
+ODOMETRY (the bridge re-sending after a loss) gets the same answer again without re-running the
+law. When the reference has been flown it disarms the vehicle (COMMAND_LONG ARM_DISARM 0), which
+ends the run; a vehicle silent for `state_timeout` gets a neutral command and the process stops.
+"""
+
+import json
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge import wire
+from bridge.link import Link
+from bridge.mcap_log import RunLog, install_signal_handlers
+from bridge.scenario import Scenario
+
+from .closed_loop import run_from_states
+from .node import Controller, ControllerInputError
+from .quaternion import Rquat
+
+EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE = 0, 2, 4
+HEARTBEAT_PERIOD = 1.0  # s wall
+SCENE_POINTS = 400  # reference path samples drawn in /scene
+
+
+@dataclass
+class Timing:
+    """Wall-clock limits of the link (s)."""
+    connect_timeout: float = 30.0  # waiting for the vehicle's HEARTBEAT
+    state_timeout: float = 10.0  # no ODOMETRY for this long: neutral, stop
+    ack_timeout: float = 2.0  # waiting for the ACK of the final disarm
+
+
+class ControllerProcess:
+    def __init__(self, scenario: Scenario, url: str, log_path, *, timing: Timing | None = None, summary_path=None):
+        self.scenario, self.url = scenario, url
+        self.timing = timing or Timing()
+        self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
+        self.controller = Controller(scenario)
+        self.full_scale = np.array(scenario.full_scale)
+        self.vehicle = None  # (sysid, compid) of the vehicle's first HEARTBEAT
+        self.t_usec = 0
+        self.states = []
+        self.rejected: dict[str, int] = {}
+        self.outcome = "running"
+        self._last_usec = None
+        self._last_command = None
+        self._next_heartbeat = 0.0
+        self._wall_start = None
+
+    def sim_ns(self) -> int:
+        return self.t_usec * 1000
+
+    def run(self) -> int:
+        install_signal_handlers()
+        self.log = RunLog(self.log_path, "controller", link={"url": self.url, "profile": "sim"}, background="idle")
+        code = EXIT_ERROR
+        try:
+            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
+            self.link = Link(self.url, system=wire.CONTROLLER_SYSTEM, component=wire.CONTROLLER_COMPONENT,
+                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
+            try:
+                code = self._fly()
+            finally:
+                self._finish(code)
+                self.link.close()
+        except (KeyboardInterrupt, SystemExit) as stop:
+            self.outcome = "interrupted"
+            code = 128 + signal.SIGINT if isinstance(stop, KeyboardInterrupt) else stop.code
+        finally:
+            self.log.close()
+        return code
+
+    def _fly(self) -> int:
+        pending = self._wait_for_vehicle()
+        if pending is None:
+            self.outcome = "no vehicle"
+            return EXIT_NO_VEHICLE
+        self._draw_reference()
+        self._wall_start = time.perf_counter()
+        last_state = time.monotonic()
+        while True:
+            for msg in pending or self.link.receive(min(0.5, self.timing.state_timeout)):
+                result = self._handle(msg)
+                if result == "state":
+                    last_state = time.monotonic()
+                elif result is not None:
+                    return result
+            pending = None
+            self._heartbeat()
+            if time.monotonic() - last_state > self.timing.state_timeout:
+                self._stop_on_silence()
+                return EXIT_OK
+
+    def _wait_for_vehicle(self) -> list | None:
+        """The messages that came after the vehicle's first HEARTBEAT, or None if none came."""
+        deadline = time.monotonic() + self.timing.connect_timeout
+        while time.monotonic() < deadline:
+            self._heartbeat()
+            messages = self.link.receive(0.1)
+            for i, msg in enumerate(messages):
+                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_SUBMARINE:
+                    self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
+                    self._event("info", f"vehicle {self.vehicle} found on {self.url}; flying {self.scenario.name}")
+                    return messages[i + 1:]
+        self._event("error", f"no vehicle HEARTBEAT on {self.url} within {self.timing.connect_timeout} s")
+        return None
+
+    def _handle(self, msg):
+        """"state" for a fresh ODOMETRY answered, an exit code when the run is over, else None."""
+        kind = msg.get_type()
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != self.vehicle:
+            return self._refuse("wrong_source")
+        if kind == "ODOMETRY":
+            return self._on_state(msg)
+        if kind == "HEARTBEAT" and msg.system_status == mavlink.MAV_STATE_POWEROFF:
+            self.outcome = "vehicle ended the run"
+            self._event("warning", "the vehicle ended the run (HEARTBEAT POWEROFF)")
+            return EXIT_OK
+        if kind == "STATUSTEXT":
+            self.log.text(self.sim_ns(), "warning", f"vehicle: {msg.text}")
+        return None
+
+    def _on_state(self, msg):
+        try:
+            t_usec, pos, quat, nu = wire.state_from_odometry(msg)
+        except wire.WireError as e:
+            return self._refuse(e.reason)
+        if self._last_usec is not None and t_usec <= self._last_usec:
+            if t_usec == self._last_usec and self._last_command is not None:
+                self.link.send(self._last_command)  # a re-sent state: our answer was lost
+                return "state"
+            return self._refuse("stale_time")
+        self.t_usec = t_usec
+        try:
+            wrench = self.controller.update(t_usec * 1e-6, pos, quat, nu)
+        except ControllerInputError as e:
+            self._event("error", f"state refused by the control law: {e}")
+            return self._refuse("refused_by_law")
+        self._last_usec = t_usec
+        if self.controller.finished:
+            self._log_state(self.controller.state)
+            return self._disarm()
+        self._last_command = wire.actuator_controls(t_usec, wrench, self.full_scale)
+        self.link.send(self._last_command)
+        self._log_state(self.controller.state)  # after the answer: off the lockstep's critical path
+        return "state"
+
+    def _disarm(self) -> int:
+        """The reference is flown: disarm the vehicle, which ends the run, and wait for its ACK."""
+        self.outcome = "complete"
+        command = mavlink.MAVLink_command_long_message(*self.vehicle, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                                       0, 0, 0, 0, 0, 0, 0)
+        deadline = time.monotonic() + self.timing.ack_timeout
+        while time.monotonic() < deadline:
+            self.link.send(command)
+            for msg in self.link.receive(0.2):
+                if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                    self._event("info", f"reference flown (sigma = {self.controller.sigma:.2f} s); vehicle disarmed")
+                    return EXIT_OK
+        self._event("warning", "reference flown, but the vehicle did not acknowledge the disarm")
+        return EXIT_OK
+
+    def _stop_on_silence(self) -> None:
+        self.outcome = "vehicle silent"
+        self._event("warning", f"no state from the vehicle for {self.timing.state_timeout:g} s: "
+                               "neutral command sent, stopping")
+        neutral = wire.actuator_controls(self.t_usec, np.zeros(6), self.full_scale)
+        neutral.mode = 0  # disarmed: zero wrench
+        self.link.send(neutral)
+
+    def _refuse(self, reason: str):
+        self.rejected[reason] = self.rejected.get(reason, 0) + 1
+        return None
+
+    # -- logging -----------------------------------------------------------------------------------------
+    def _draw_reference(self) -> None:
+        trajectory, end = self.controller.trajectory, self.scenario.run.duration
+        path = [trajectory.sample(end * i / (SCENE_POINTS - 1)).pos for i in range(SCENE_POINTS)]
+        self.log.scene(0, np.array(path))
+
+    def _log_state(self, s) -> None:
+        sim_ns = self.sim_ns()
+        self.log.publish("/controller/state", {
+            "time": s.time, "sigma": s.sigma, "sigma_dot": s.sigma_dot, "sigma_ddot": s.sigma_ddot,
+            "pos_d": s.pos_desired, "quat_d": s.quat_desired, "pos_dot_d": Rquat(s.quat_desired) @ s.nu_desired[:3],
+            "omega_d": s.nu_desired[3:], "nu_r": s.nu_r, "pos_err": s.pos_error, "quat_err": s.quat_error,
+            "s": s.s, "a_hat": s.a_hat, "P_norm": s.P_norm, "lambda": s.forgetting, "e1": s.e1,
+            "margin": s.margin, "tau": s.tau_requested}, sim_ns)
+        self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
+        self.states.append(s)
+
+    def _heartbeat(self) -> None:
+        now = time.monotonic()
+        if now >= self._next_heartbeat:
+            self.link.send(wire.heartbeat(self.link.mav, vehicle=False))
+            self._next_heartbeat = now + HEARTBEAT_PERIOD
+
+    def _event(self, level: str, text: str) -> None:
+        self.log.text(self.sim_ns(), level, text)
+
+    def _finish(self, code: int) -> None:
+        counters = {"sequence_gaps": self.link.sequence_gaps,
+                    **{f"rejected_frame_{k}": v for k, v in self.link.rejected.items()},
+                    **{f"rejected_{k}": v for k, v in self.rejected.items()}}
+        self.log.publish("/counters", counters, self.sim_ns())
+        self.log.text(self.sim_ns(), "info" if code == EXIT_OK else "error",
+                      f"controller ends: {self.outcome} (exit {code})")
+        if not self.summary_path:
+            return
+        summary = {"process": "controller", "pid": os.getpid(), "exit_code": code, "outcome": self.outcome,
+                   "messages_sent": dict(self.link.sent), "messages_received": dict(self.link.received),
+                   "counters": counters, "log_file": str(self.log_path)}
+        if self.states:
+            wall = time.perf_counter() - self._wall_start
+            summary["tracking"] = run_from_states(self.scenario, self.states, wall).summary()
+        self.summary_path.write_text(json.dumps(summary, indent=2))
+
+
+def serve(scenario: Scenario, url: str, log_path, *, summary_path=None, state_timeout: float = 10.0,
+          connect_timeout: float = 30.0) -> int:
+    """The `uuv controller` process (entry point `uuv.controller:process`); returns its exit code."""
+    timing = Timing(connect_timeout=connect_timeout, state_timeout=state_timeout)
+    return ControllerProcess(scenario, url, log_path, timing=timing, summary_path=summary_path).run()
