@@ -68,3 +68,43 @@ def bench_controller(seconds: float = 2.0, scenario: str = "paper_bgf", repeats:
           f"{figures['real_time_factor_median']:.1f} x median of {repeats} ({simulated:.0f} s simulated in "
           f"{best:.2f} s wall; target >= {target:.0f}x: {figures['real_time_factor'] / target:.2f}x)")
     return figures
+
+
+def bench_cosim(scenario: str = "paper_bgf", repeats: int = 1, launch_args: dict | None = None) -> dict:
+    """`scenario` in lockstep over MAVLink with full logging (two processes, `uuv run`) and in
+    process (`uuv simulate`), in one invocation: both wall times and their ratio. Targets: >= 20x
+    real time over MAVLink, MAVLink / in-process wall <= 3."""
+    import tempfile
+    from pathlib import Path
+
+    from .controller_plugin import load
+    from .launcher import launch
+    from .plant import plant_from_scenario
+    from .scenario import load_scenario
+
+    loaded = load_scenario(scenario)
+    cosim, inproc = [], []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as out:
+            summary = launch(loaded, Path(out), **(launch_args or {}))
+        if summary["exit_code"] != 0:
+            raise RuntimeError(f"the MAVLink run failed: {summary['outcome']}")
+        cosim.append(summary)
+        with plant_from_scenario(loaded) as plant:
+            inproc.append(load("closed_loop")(loaded, plant).wall_s)
+    best = min(cosim, key=lambda s: s["loop_wall_s"])
+    simulated, loop, total, local = best["duration_s"], best["loop_wall_s"], best["wall_s"], min(inproc)
+    figures = {"simulated_s": simulated, "mavlink_loop_wall_s": loop, "mavlink_total_wall_s": total,
+               "in_process_wall_s": local, "mavlink_real_time_factor": simulated / loop,
+               "in_process_real_time_factor": simulated / local, "ratio_loop": loop / local, "ratio_total": total / local,
+               "round_trip_ms": best["round_trip_ms"]}
+    sent = sum(sum(m.values()) for m in best["messages_sent"].values())
+    print(f"{scenario}: {simulated:.0f} s simulated, dt {loaded.run.dt * 1e3:g} ms, full MCAP logging in both processes")
+    print(f"  over MAVLink, lockstep loop   : {loop:7.2f} s wall = {simulated / loop:6.1f}x real time "
+          f"(target >= 20x: {simulated / loop / 20:.2f}x); {sent} messages, {sent / loop:,.0f}/s")
+    print(f"  over MAVLink, whole uuv run   : {total:7.2f} s wall (with process start-up and FMU load)")
+    print(f"  in process, uuv simulate      : {local:7.2f} s wall = {simulated / local:6.1f}x real time")
+    print(f"  ratio MAVLink / in process    : {loop / local:7.2f} loop, {total / local:.2f} whole run (target <= 3)")
+    rtt = best["round_trip_ms"]
+    print(f"  state -> command round trip   : median {rtt['median']:.3f} ms, p99 {rtt['p99']:.3f} ms")
+    return figures

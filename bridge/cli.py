@@ -105,6 +105,12 @@ def _print_summary(summary: dict) -> None:
         print(f"  final a_hat {label:<3}        {row(part)}")
 
 
+def _bench_cosim(args) -> int:
+    from .bench import bench_cosim
+    bench_cosim(args.scenario, repeats=args.repeats)
+    return 0
+
+
 def _bench_controller(args) -> int:
     from .bench import bench_controller
     bench_controller(seconds=args.seconds)
@@ -135,6 +141,12 @@ def parser() -> argparse.ArgumentParser:
     bench_controller.add_argument("--seconds", type=float, default=2.0,
                                   help="measuring time per law (default: %(default)s)")
     bench_controller.set_defaults(run=_bench_controller)
+    bench_cosim = bench.add_parser("cosim", help="a scenario over MAVLink with full logging vs in process: wall "
+                                   "times and their ratio")
+    bench_cosim.add_argument("--scenario", default="paper_bgf", help="scenario to fly (default: %(default)s)")
+    bench_cosim.add_argument("--repeats", type=int, default=1, help="runs of each, the best is reported "
+                             "(default: %(default)s)")
+    bench_cosim.set_defaults(run=_bench_cosim)
 
     from .scenario import shipped_scenarios
     simulate = commands.add_parser(

@@ -8,22 +8,17 @@ Starts `uuv bridge` (the plant FMU as a vehicle) and `uuv controller` (the law, 
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
+import threading
 import time
 from datetime import datetime
 from pathlib import Path
 
 from .scenario import Scenario
+from .vehicle import LISTENING
 
 GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def default_run_dir(scenario: Scenario, root: str | os.PathLike = "logs") -> Path:
@@ -35,22 +30,24 @@ def _uuv(*args) -> list[str]:
 
 
 def launch(scenario: Scenario, out: Path, *, duration: float | None = None, realtime: bool = False,
-           rate: float = 1.0, extra_bridge_args=(), extra_controller_args=()) -> dict:
-    """Run both processes to the end; returns the merged summary (its `exit_code` 0 on success)."""
+           rate: float = 1.0, bridge_args=(), controller_args=()) -> dict:
+    """Run both processes to the end; returns the merged summary (its `exit_code` 0 on success).
+    The bridge listens on a port the system picks and says which; the controller starts then."""
     out.mkdir(parents=True, exist_ok=True)
-    port = free_udp_port()
     common = ["--scenario", scenario.source] + (["--duration", duration] if duration is not None else [])
     files = {name: out / f"{name}.mcap" for name in ("bridge", "controller")}
     summaries = {name: out / f"{name}_summary.json" for name in ("bridge", "controller")}
-    commands = {
-        "bridge": _uuv("bridge", *common, "--mavlink", f"udpin:127.0.0.1:{port}", "--log", files["bridge"],
-                       "--summary", summaries["bridge"], *(["--realtime", "--rate", rate] if realtime else []),
-                       *extra_bridge_args),
-        "controller": _uuv("controller", *common, "--mavlink", f"udpout:127.0.0.1:{port}", "--log",
-                           files["controller"], "--summary", summaries["controller"], *extra_controller_args),
-    }
     start = time.perf_counter()
-    processes = {name: subprocess.Popen(command) for name, command in commands.items()}
+    bridge = subprocess.Popen(_uuv("bridge", *common, "--mavlink", "udpin:127.0.0.1:0", "--log", files["bridge"],
+                                   "--summary", summaries["bridge"],
+                                   *(["--realtime", "--rate", rate] if realtime else []), *bridge_args),
+                              stdout=subprocess.PIPE, text=True)
+    processes = {"bridge": bridge}
+    bridge_url = _wait_until_listening(bridge)
+    if bridge_url is not None:
+        processes["controller"] = subprocess.Popen(_uuv(
+            "controller", *common, "--mavlink", "udpout:" + bridge_url.split(":", 1)[1], "--log",
+            files["controller"], "--summary", summaries["controller"], *controller_args))
     try:
         codes = _wait(processes)
     except KeyboardInterrupt:
@@ -59,6 +56,19 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
         codes = _wait(processes)
     wall = time.perf_counter() - start
     return merge(scenario, codes, {n: _read(p) for n, p in summaries.items()}, files, wall)
+
+
+def _wait_until_listening(bridge: subprocess.Popen) -> str | None:
+    """The URL the bridge listens on, once it says so (None if it ends first); its further output
+    is passed through."""
+    url = None
+    for line in bridge.stdout:
+        if line.startswith(LISTENING):
+            url = line[len(LISTENING):].strip()
+            break
+        sys.stdout.write(line)
+    threading.Thread(target=lambda: sys.stdout.writelines(bridge.stdout), daemon=True).start()
+    return url
 
 
 def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:
@@ -91,6 +101,7 @@ def merge(scenario: Scenario, codes: dict[str, int], summaries: dict[str, dict],
     tracking = controller.get("tracking", {})
     sim_time = bridge.get("sim_time_s", 0.0)
     ok = codes == {"bridge": 0, "controller": 0} and bridge.get("outcome") == "complete"
+    codes = {"controller": None, **codes}  # None: never started
     loop_wall = bridge.get("loop_wall_s") or wall
     return {
         **tracking,

@@ -113,6 +113,11 @@ class _UdpTransport:
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    @property
+    def local_url(self) -> str:
+        host, port = self.sock.getsockname()
+        return f"{'udpin' if self.listening else 'udpout'}:{host}:{port}"
+
     def read(self) -> bytes | None:
         """One whole datagram, or None when there is none waiting."""
         try:
@@ -146,9 +151,14 @@ class _MavutilTransport:
             self.conn = mavutil.mavlink_connection(url, dialect=DIALECT, autoreconnect=True)
         except Exception as e:  # pymavlink raises bare exceptions for bad devices
             raise LinkError(f"cannot open {url}: {e}") from e
+        self.url = url
 
     def fileno(self) -> int:
         return self.conn.fd
+
+    @property
+    def local_url(self) -> str:
+        return self.url
 
     def read(self) -> bytes | None:
         data = self.conn.recv(4096)
@@ -170,7 +180,7 @@ def _transport(url: str):
     scheme = url.split(":", 1)[0]
     if scheme in ("udpin", "udpout", "udp"):
         parsed = urlparse("//" + url.split(":", 1)[1])
-        if not parsed.hostname or not parsed.port:
+        if not parsed.hostname or parsed.port is None:
             raise LinkError(f"{url}: a UDP link needs HOST:PORT, e.g. udpin:127.0.0.1:14560")
         return _UdpTransport("udpin" if scheme == "udp" else scheme, parsed.hostname, parsed.port)
     return _MavutilTransport(url)
@@ -239,6 +249,11 @@ class Link:
                 if deadline > now:
                     select.select(fd, [], [], deadline - now)
                 return
+
+    @property
+    def local_url(self) -> str:
+        """This end as a URL; for udpin:HOST:0 it names the port the system chose."""
+        return self.transport.local_url
 
     def reply_to(self, address) -> None:
         """Where a listening link sends from now on (ignored by links with a fixed peer)."""

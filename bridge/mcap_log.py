@@ -64,6 +64,11 @@ def install_signal_handlers() -> None:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+def interrupted_exit_code(stop: BaseException) -> int:
+    """The conventional status of a process those handlers stopped: SIGINT 130, SIGTERM 143."""
+    return 128 + signal.SIGINT if isinstance(stop, KeyboardInterrupt) else stop.code
+
+
 def _exit_on_signal(signum, frame):
     raise SystemExit(128 + signum)
 

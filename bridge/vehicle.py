@@ -14,11 +14,13 @@ contract (garbage, NaN, a stale or future time_usec, a wrong source) is counted 
 reaches the plant.
 """
 
+import collections
 import json
 import math
 import os
-import signal
+import sys
 import time
+import traceback
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,15 +29,17 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from . import wire
-from .link import Link
-from .mcap_log import RunLog, install_signal_handlers
+from .link import Link, LinkError
+from .mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from .plant import PlantError, plant_from_scenario
 from .scenario import Scenario
 
 EXIT_OK, EXIT_ERROR, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 2, 3, 4, 5
 COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
+SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) every 5 simulated s
 HEARTBEAT_PERIOD = 1.0  # s wall
 DISARMED = "disarmed"  # the controller ended the run
+LISTENING = "uuv bridge: listening on"  # printed once the endpoint is open (uuv run waits for it)
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,10 @@ class Bridge:
         self._attached_wall = None
         self._loop_start = None
         self._wrench_log = None
+        self._inbox = collections.deque()
+        self._target = None  # the last POSITION_TARGET_LOCAL_NED: (time_boot_ms, position)
+        self._path: list = []
+        self._next_scene_ns = 0
 
     # -- time ----------------------------------------------------------------------------------------
     @property
@@ -106,19 +114,26 @@ class Bridge:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
             self.link = Link(self.url, system=wire.VEHICLE_SYSTEM, component=wire.VEHICLE_COMPONENT,
                              on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
+            print(f"{LISTENING} {self.link.local_url}", flush=True)
             try:
                 with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
                     self.log.fmu(self.plant.guid, path=str(self.plant.fmu_files.fmu))
                     code = self._serve()
+            except (KeyboardInterrupt, SystemExit) as stop:
+                self.outcome, code = "interrupted", interrupted_exit_code(stop)
             finally:
                 self._finish(code)
                 self.link.close()
         except (KeyboardInterrupt, SystemExit) as stop:
-            self.outcome = "interrupted"
-            code = 128 + signal.SIGINT if isinstance(stop, KeyboardInterrupt) else stop.code
-        except PlantError as e:
-            self._event("error", f"plant FMU error: {e}")
-            self.outcome, code = f"plant error: {e}", EXIT_ERROR
+            self.outcome, code = "interrupted", interrupted_exit_code(stop)
+        except (PlantError, LinkError) as e:
+            self.log.text(self.sim_ns(), "error", str(e))
+            print(f"uuv bridge: error: {e}", file=sys.stderr)
+            self.outcome, code = f"error: {e}", EXIT_ERROR
+        except Exception as e:  # a bug: say where in the log and on stderr, then stop cleanly
+            self.outcome, code = f"internal error: {e!r}", EXIT_ERROR
+            self.log.text(self.sim_ns(), "fatal", traceback.format_exc())
+            traceback.print_exc()
         finally:
             self.log.close()
         return code
@@ -163,7 +178,7 @@ class Bridge:
     def _wait_for_controller(self) -> bool:
         deadline = time.monotonic() + self.timing.connect_timeout
         while time.monotonic() < deadline:
-            for msg in self.link.receive(0.1):
+            for msg in self._messages(0.1):
                 if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
                     self.commander = (msg.get_srcSystem(), msg.get_srcComponent())
                     self.link.reply_to(msg.address)
@@ -200,7 +215,7 @@ class Bridge:
         now = time.monotonic()
         deadline, resend = now + self.timing.command_timeout, now + self.timing.resend_interval
         while True:
-            for msg in self.link.receive(max(0.0, min(deadline, resend) - time.monotonic())):
+            for msg in self._messages(max(0.0, min(deadline, resend) - time.monotonic())):
                 result = self._handle(msg)
                 if result is DISARMED:
                     return result
@@ -225,7 +240,7 @@ class Bridge:
         else the held wrench; zero (failsafe) while the controller is silent."""
         newest = None
         while True:
-            for msg in self.link.receive(max(0.0, deadline - time.monotonic())):
+            for msg in self._messages(max(0.0, deadline - time.monotonic())):
                 result = self._handle(msg)
                 if result is DISARMED:
                     return result
@@ -257,6 +272,13 @@ class Bridge:
             self._failsafe_on = False
             self._event("warning", f"controller back at t = {self.k * self.dt:.2f} s; failsafe released")
 
+    def _messages(self, timeout: float):
+        """Received messages one by one; those after the one the caller stops at stay for its next call."""
+        if not self._inbox:
+            self._inbox.extend(self.link.receive(timeout))
+        while self._inbox:
+            yield self._inbox.popleft()
+
     def _handle(self, msg):
         """A received message: a valid `Command` (any step), DISARMED, or None (refused or no command)."""
         kind, source = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
@@ -275,6 +297,9 @@ class Bridge:
                 return self._refuse(e.reason)
             self._last_command_wall = time.monotonic()
             return Command(msg.time_usec, wrench)
+        if kind in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET"):
+            self._reference(msg)
+            return None
         if kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if msg.target_system != wire.VEHICLE_SYSTEM:
                 return self._refuse("wrong_target")
@@ -285,6 +310,20 @@ class Bridge:
                 return DISARMED
             return None
         return self._refuse("unexpected_message")
+
+    def _reference(self, msg) -> None:
+        """The controller's report of its reference: to /reference/pose, and the path to /scene."""
+        if msg.get_type() == "POSITION_TARGET_LOCAL_NED":
+            self._target = (msg.time_boot_ms, [msg.x, msg.y, msg.z])
+            return
+        if self._target is None or self._target[0] != msg.time_boot_ms:
+            return
+        sim_ns, pos = msg.time_boot_ms * 1_000_000, self._target[1]
+        self.log.reference_pose(sim_ns, pos, list(msg.q))
+        self._path.append(pos)
+        if sim_ns >= self._next_scene_ns:
+            self.log.scene(sim_ns, list(self._path))
+            self._next_scene_ns = sim_ns + SCENE_PERIOD_NS
 
     def _refuse(self, reason: str):
         self.stats.rejected[reason] += 1
@@ -318,6 +357,8 @@ class Bridge:
     def _finish(self, code: int) -> None:
         if self._wrench_log is not None:
             self.log.publish("/plant/wrench", *self._wrench_log)
+        if self._path:
+            self.log.scene(self.sim_ns(), list(self._path))
         if self.commander is not None:
             self._heartbeat(force=True, active=False)
         self._publish_counters()

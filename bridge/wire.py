@@ -3,7 +3,9 @@
 bridge -> controller: HEARTBEAT (MAV_TYPE_SUBMARINE), ODOMETRY with `time_usec` = simulation time,
 LOCAL_NED pose and BODY_FRD twist, quaternion w x y z; STATUSTEXT for warnings.
 controller -> bridge: HEARTBEAT (MAV_TYPE_GCS), HIL_ACTUATOR_CONTROLS echoing `time_usec`,
-`controls[0:6]` = wrench / full scale per axis in [-1, 1], `mode` armed, `flags` LOCKSTEP.
+`controls[0:6]` = wrench / full scale per axis in [-1, 1], `mode` armed, `flags` LOCKSTEP; and,
+for the logs only, its reference as POSITION_TARGET_LOCAL_NED + ATTITUDE_TARGET (reports, not
+setpoint commands) at TARGET_RATE, so the vehicle's log shows what it was asked to follow.
 
 Decoders validate and raise `WireError(reason)`; the reason is the counter the caller bumps.
 """
@@ -20,6 +22,10 @@ DEFAULT_CONTROLLER_URL = "udpout:127.0.0.1:14560"
 NAN_COVARIANCE = [math.nan] + [0.0] * 20  # NaN first element: covariance unknown
 CONTROL_SLACK = 1e-6  # |controls| may exceed 1 by float32 rounding only
 QUATERNION_SLACK = 1e-3  # a float32 unit quaternion is unit to ~1e-7; more means corruption
+TARGET_PERIOD_S = 0.1  # the controller reports its reference at 10 Hz of simulated time
+_POSITION_ONLY = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                  | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                  | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
 class WireError(ValueError):
@@ -87,3 +93,16 @@ def wrench_from_actuator_controls(msg, full_scale) -> np.ndarray:
     if not msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
         return np.zeros(6)  # a disarmed controller asks for the actuators to stop
     return controls * np.asarray(full_scale, dtype=float)
+
+
+def reference_report(time_usec: int, pos, pos_dot, quat, omega) -> tuple:
+    """The controller's desired pose and velocity at `time_usec` as (POSITION_TARGET_LOCAL_NED,
+    ATTITUDE_TARGET), both stamped time_boot_ms = simulation time in ms."""
+    ms = time_usec // 1000
+    position = mavlink.MAVLink_position_target_local_ned_message(
+        ms, mavlink.MAV_FRAME_LOCAL_NED, _POSITION_ONLY, pos[0], pos[1], pos[2], pos_dot[0], pos_dot[1], pos_dot[2],
+        0.0, 0.0, 0.0, 0.0, 0.0)
+    attitude = mavlink.MAVLink_attitude_target_message(
+        ms, mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE, [quat[0], quat[1], quat[2], quat[3]],
+        omega[0], omega[1], omega[2], 0.0)
+    return position, attitude

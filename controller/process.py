@@ -11,8 +11,9 @@ ends the run; a vehicle silent for `state_timeout` gets a neutral command and th
 
 import json
 import os
-import signal
+import sys
 import time
+import traceback
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,8 +21,8 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge import wire
-from bridge.link import Link
-from bridge.mcap_log import RunLog, install_signal_handlers
+from bridge.link import Link, LinkError
+from bridge.mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from bridge.scenario import Scenario
 
 from .closed_loop import run_from_states
@@ -57,6 +58,7 @@ class ControllerProcess:
         self._last_command = None
         self._next_heartbeat = 0.0
         self._wall_start = None
+        self._next_report_usec = 0
 
     def sim_ns(self) -> int:
         return self.t_usec * 1000
@@ -71,12 +73,21 @@ class ControllerProcess:
                              on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
             try:
                 code = self._fly()
+            except (KeyboardInterrupt, SystemExit) as stop:
+                self.outcome, code = "interrupted", interrupted_exit_code(stop)
             finally:
                 self._finish(code)
                 self.link.close()
+        except LinkError as e:
+            self.log.text(self.sim_ns(), "error", str(e))
+            print(f"uuv controller: error: {e}", file=sys.stderr)
+            self.outcome, code = f"error: {e}", EXIT_ERROR
         except (KeyboardInterrupt, SystemExit) as stop:
-            self.outcome = "interrupted"
-            code = 128 + signal.SIGINT if isinstance(stop, KeyboardInterrupt) else stop.code
+            self.outcome, code = "interrupted", interrupted_exit_code(stop)
+        except Exception as e:  # a bug: say where in the log and on stderr, then stop cleanly
+            self.outcome, code = f"internal error: {e!r}", EXIT_ERROR
+            self.log.text(self.sim_ns(), "fatal", traceback.format_exc())
+            traceback.print_exc()
         finally:
             self.log.close()
         return code
@@ -124,8 +135,9 @@ class ControllerProcess:
         if kind == "ODOMETRY":
             return self._on_state(msg)
         if kind == "HEARTBEAT" and msg.system_status == mavlink.MAV_STATE_POWEROFF:
-            self.outcome = "vehicle ended the run"
-            self._event("warning", "the vehicle ended the run (HEARTBEAT POWEROFF)")
+            if self.outcome != "complete":
+                self.outcome = "vehicle ended the run"
+                self._event("warning", "the vehicle ended the run (HEARTBEAT POWEROFF)")
             return EXIT_OK
         if kind == "STATUSTEXT":
             self.log.text(self.sim_ns(), "warning", f"vehicle: {msg.text}")
@@ -154,21 +166,33 @@ class ControllerProcess:
         self._last_command = wire.actuator_controls(t_usec, wrench, self.full_scale)
         self.link.send(self._last_command)
         self._log_state(self.controller.state)  # after the answer: off the lockstep's critical path
+        if t_usec >= self._next_report_usec:
+            s = self.controller.state
+            for report in wire.reference_report(t_usec, s.pos_desired, Rquat(s.quat_desired) @ s.nu_desired[:3],
+                                                s.quat_desired, s.nu_desired[3:]):
+                self.link.send(report)
+            self._next_report_usec = t_usec + wire.usec(wire.TARGET_PERIOD_S)
         return "state"
 
     def _disarm(self) -> int:
-        """The reference is flown: disarm the vehicle, which ends the run, and wait for its ACK."""
+        """The reference is flown: disarm the vehicle, which ends the run; stay until its ACK and its
+        last HEARTBEAT (POWEROFF), so nothing the vehicle says at the end goes unheard."""
         self.outcome = "complete"
         command = mavlink.MAVLink_command_long_message(*self.vehicle, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                                        0, 0, 0, 0, 0, 0, 0)
-        deadline = time.monotonic() + self.timing.ack_timeout
+        deadline, acknowledged = time.monotonic() + self.timing.ack_timeout, False
+        self.link.send(command)
         while time.monotonic() < deadline:
-            self.link.send(command)
             for msg in self.link.receive(0.2):
                 if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                    acknowledged = True
                     self._event("info", f"reference flown (sigma = {self.controller.sigma:.2f} s); vehicle disarmed")
+                elif self._handle(msg) == EXIT_OK:  # the vehicle's POWEROFF HEARTBEAT
                     return EXIT_OK
-        self._event("warning", "reference flown, but the vehicle did not acknowledge the disarm")
+            if not acknowledged:
+                self.link.send(command)
+        self._event("warning", "reference flown, but the vehicle did not " +
+                    ("end the run" if acknowledged else "acknowledge the disarm"))
         return EXIT_OK
 
     def _stop_on_silence(self) -> None:

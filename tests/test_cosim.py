@@ -1,0 +1,228 @@
+"""Two real processes over MAVLink/UDP: the bridge (plant FMU) and the controller, logged to MCAP.
+
+One shortened paper_bgf run is shared by most tests (module fixture); the failure tests start the
+processes by hand so they can kill one or inject datagrams into the bridge's port.
+"""
+
+import json
+import math
+import random
+import socket
+from collections import Counter
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from bridge import wire
+from bridge.launcher import launch
+from bridge.log_topics import TOPICS
+from bridge.mcap_read import read_run
+from bridge.plant import plant_from_scenario
+from bridge.scenario import load_scenario
+from controller.closed_loop import simulate
+from cosim import Processes, plant_trajectory
+
+DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    return load_scenario("paper_bgf")
+
+
+@pytest.fixture(scope="module")
+def run(scenario, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    summary = launch(scenario, out, duration=DURATION)
+    assert summary["exit_code"] == 0, summary
+    return out, summary
+
+
+@pytest.fixture(scope="module")
+def logs(run):
+    out, _ = run
+    return {name: read_run(out / f"{name}.mcap") for name in ("bridge", "controller")}
+
+
+def angle(q_a, q_b):
+    return 2 * math.acos(min(1.0, abs(float(np.dot(q_a, q_b)))))
+
+
+def test_the_mavlink_run_matches_the_in_process_simulation(run, scenario):
+    out, summary = run
+    with plant_from_scenario(scenario) as plant:
+        reference = simulate(scenario, plant, duration=DURATION)
+    mavlink_run = plant_trajectory(out)
+    assert len(mavlink_run) == len(reference.time)  # the same number of control steps
+    assert np.allclose(mavlink_run[:, 0], reference.time)
+    position = np.max(np.linalg.norm(mavlink_run[:, 1:4] - reference.pos, axis=1))
+    attitude = max(angle(a, b) for a, b in zip(mavlink_run[:, 4:8], reference.quat))
+    assert position < 1e-3 and attitude < 1e-3, (position, attitude)
+    assert position > 0 or attitude > 0  # float32 on the wire: not bit-identical, just close
+    simulated = reference.summary()
+    for key in ("rms_position_error_m", "rms_attitude_error_rad", "sigma_end_s"):
+        assert summary[key] == pytest.approx(simulated[key], rel=1e-3), key
+    assert summary["duration_s"] == pytest.approx(DURATION)
+
+
+def test_two_runs_give_identical_plant_trajectories(run, scenario, tmp_path):
+    out, _ = run
+    again = launch(scenario, tmp_path, duration=DURATION)
+    assert again["exit_code"] == 0
+    assert np.array_equal(plant_trajectory(out), plant_trajectory(tmp_path))
+
+
+def test_the_summary_has_the_simulate_keys_and_the_message_counts(run):
+    _, summary = run
+    for key in ("scenario", "duration_s", "wall_s", "rms_position_error_m", "rms_attitude_error_rad",
+                "max_position_error_m", "sigma_end_s", "messages_sent", "messages_received", "log_files"):
+        assert key in summary, key
+    assert len(summary["peak_requested_wrench"]) == len(summary["peak_applied_wrench"]) == 6
+    assert len(summary["final_parameter_estimate"]) == 18
+    steps = round(DURATION / 0.01)
+    assert summary["messages_sent"]["bridge"]["ODOMETRY"] == steps + 1
+    assert summary["messages_sent"]["controller"]["HIL_ACTUATOR_CONTROLS"] == steps
+    assert summary["real_time_factor"] > 1
+
+
+def frames(log, direction):
+    return [r.message for r in log.topics["/mavlink/raw"] if r.channel.metadata["direction"] == direction]
+
+
+def test_every_message_sent_is_received_and_logged_on_both_sides(run, logs):
+    _, summary = run
+    for sender, receiver in (("bridge", "controller"), ("controller", "bridge")):
+        sent, received = frames(logs[sender], "out"), frames(logs[receiver], "in")
+        assert sent == received  # byte-exact, in order, none lost on loopback
+        sent_types = Counter(mavlink.MAVLink(None).decode(bytearray(f)).get_type() for f in sent)
+        assert sent_types == Counter(summary["messages_sent"][sender])
+        assert sent_types == Counter(summary["messages_received"][receiver])
+        for name, count in sent_types.items():  # and each has its decoded JSON copy
+            assert len(logs[sender].topics[f"/mavlink/out/{name}"]) == count
+            assert len(logs[receiver].topics[f"/mavlink/in/{name}"]) == count
+        assert summary["counters"][receiver]["sequence_gaps"] == 0
+
+
+def test_both_logs_hold_every_contract_topic_with_valid_messages(run):
+    out, _ = run
+    expected = {"/mavlink/raw": "", "/plant/state": "uuv.PlantState", "/plant/wrench": "uuv.PlantWrench",
+                "/controller/state": "uuv.ControllerState", "/tf": "foxglove.FrameTransform",
+                "/vehicle/pose": "foxglove.PoseInFrame", "/reference/pose": "foxglove.PoseInFrame",
+                "/scene": "foxglove.SceneUpdate", "/log": "foxglove.Log",
+                "/mavlink/out/ODOMETRY": "mavlink.ODOMETRY", "/mavlink/in/HIL_ACTUATOR_CONTROLS":
+                    "mavlink.HIL_ACTUATOR_CONTROLS"}
+    has = {"bridge": {"/plant/state", "/plant/wrench", "/tf", "/vehicle/pose", "/reference/pose", "/scene", "/log",
+                      "/mavlink/out/ODOMETRY", "/mavlink/in/HIL_ACTUATOR_CONTROLS"},
+           "controller": {"/controller/state", "/reference/pose", "/scene", "/log"}}
+    for name in ("bridge", "controller"):
+        with open(out / f"{name}.mcap", "rb") as f:
+            reader = make_reader(f)  # the seeking reader: summary and footer were written
+            summary = reader.get_summary()
+            schemas = {c.topic: summary.schemas[c.schema_id].name if c.schema_id else "" for c in
+                       summary.channels.values()}
+            counts = Counter()
+            validators = {}
+            for schema, channel, message in reader.iter_messages():
+                counts[channel.topic] += 1
+                if channel.message_encoding == "json":
+                    if schema.id not in validators:
+                        validators[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+                    validators[schema.id].validate(json.loads(message.data))
+                else:
+                    assert channel.message_encoding == "mavlink" and channel.topic == "/mavlink/raw"
+            metadata = {m.name for m in reader.iter_metadata()}
+        assert {"scenario", "versions", "run"} <= metadata
+        assert ("fmu" in metadata) == (name == "bridge")
+        assert counts["/mavlink/raw"] > 0
+        for topic in has[name]:
+            assert schemas.get(topic) == expected[topic] and counts[topic] > 0, (name, topic)
+        for topic, schema_name in schemas.items():
+            if topic in TOPICS:
+                assert schema_name == TOPICS[topic].schema_name
+
+
+def test_the_bridge_log_shows_the_reference_it_was_asked_to_follow(logs):
+    bridge, controller = logs["bridge"], logs["controller"]
+    poses = bridge.topics["/reference/pose"]
+    assert len(poses) == round(DURATION / wire.TARGET_PERIOD_S)
+    desired = {r.log_time: r.message["pos_d"] for r in controller.topics["/controller/state"]}
+    for pose in poses:
+        p = pose.message["pose"]["position"]
+        assert np.allclose([p["x"], p["y"], p["z"]], desired[pose.log_time], atol=1e-5)
+    path = bridge.topics["/scene"][-1].message["entities"][1]["lines"][0]["points"]
+    assert len(path) == len(poses)
+
+
+def test_killing_the_controller_trips_the_failsafe_and_the_bridge_exits_non_zero(tmp_path):
+    run = Processes(tmp_path, "paper_bgf", 200.0, bridge_args=["--command-timeout", "1"])
+    run.wait_for_progress(2.0)
+    run.kill("controller")
+    bridge_code = run.bridge.wait(60)
+    assert bridge_code == 3  # EXIT_FAILSAFE
+    bridge = read_run(tmp_path / "bridge.mcap")
+    assert not bridge.tail.torn
+    assert any("failsafe" in r.message["message"] for r in bridge.topics["/log"])
+    assert bridge.topics["/plant/wrench"][-1].message["requested"] == [0.0] * 6  # the failsafe was applied
+    assert any(r.message["text"].startswith("failsafe") for r in bridge.topics["/mavlink/out/STATUSTEXT"])
+    summary = json.loads((tmp_path / "bridge_summary.json").read_text())
+    assert summary["outcome"] == "failsafe" and summary["counters"]["failsafes"] == 1
+    controller = read_run(tmp_path / "controller.mcap")  # killed: torn, but readable up to the tear
+    assert controller.tail.torn and len(controller.topics["/controller/state"]) > 100
+
+
+def test_killing_the_bridge_makes_the_controller_stop_cleanly(tmp_path):
+    run = Processes(tmp_path, "paper_bgf", 200.0, controller_args=["--state-timeout", "1"])
+    run.wait_for_progress(2.0)
+    run.kill("bridge")
+    assert run.controller.wait(60) == 0
+    controller = read_run(tmp_path / "controller.mcap")
+    assert not controller.tail.torn
+    assert any("no state from the vehicle" in r.message["message"] for r in controller.topics["/log"])
+    last = controller.topics["/mavlink/out/HIL_ACTUATOR_CONTROLS"][-1].message
+    assert last["mode"] == 0 and last["controls"] == [0.0] * 16  # neutral, disarmed
+    summary = json.loads((tmp_path / "controller_summary.json").read_text())
+    assert summary["outcome"] == "vehicle silent"
+
+
+def forged(message) -> bytes:
+    """A frame that claims to come from the controller (sysid 255, compid 190)."""
+    return bytes(message.pack(mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM,
+                                              srcComponent=wire.CONTROLLER_COMPONENT)))
+
+
+def test_bad_input_into_the_bridge_is_counted_and_never_reaches_the_plant(tmp_path, run):
+    clean, _ = run
+    rng = random.Random(7)
+    junk = [bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))) for _ in range(200)]
+    nan = [forged(mavlink.MAVLink_hil_actuator_controls_message(0, [math.nan] * 16, 128, 1)) for _ in range(50)]
+    stale = [forged(mavlink.MAVLink_hil_actuator_controls_message(1, [0.9] * 16, 128, 1)) for _ in range(50)]
+    processes = Processes(tmp_path, "paper_bgf", DURATION)
+    processes.wait_for_progress(2.0)  # mid-run: the controller is attached and flying
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for datagram in junk + nan + stale:
+            s.sendto(datagram, ("127.0.0.1", processes.port))
+    assert processes.wait() == (0, 0)
+    counters = json.loads((tmp_path / "bridge_summary.json").read_text())["counters"]
+    frame_rejections = sum(v for k, v in counters.items() if k.startswith("rejected_frame_"))
+    assert frame_rejections == len(junk)
+    assert counters["rejected_non_finite"] == len(nan)
+    assert counters.get("rejected_stale_time", 0) + counters.get("rejected_future_time", 0) == len(stale)
+    assert np.array_equal(plant_trajectory(tmp_path), plant_trajectory(clean))  # not one of them was applied
+
+
+def test_a_longer_duration_keeps_flying_the_reference(tmp_path):
+    summary = launch(load_scenario("station_keeping"), tmp_path, duration=40.0)  # its own duration is 30 s
+    assert summary["exit_code"] == 0
+    assert summary["sigma_end_s"] == pytest.approx(40.0) and summary["duration_s"] == pytest.approx(40.0)
+    assert summary["max_position_error_m"] < 1.5
+
+
+def test_real_time_mode_paces_the_run_to_the_wall_clock(tmp_path):
+    summary = launch(load_scenario("station_keeping"), tmp_path, duration=2.0, realtime=True, rate=2.0)
+    assert summary["exit_code"] == 0 and summary["mode"] == "realtime"
+    assert summary["loop_wall_s"] == pytest.approx(1.0, abs=0.25)  # 2 s simulated at 2x
+    assert summary["real_time_factor"] == pytest.approx(2.0, rel=0.25)
+    assert summary["step_lateness_ms"]["median"] < 5
