@@ -17,6 +17,8 @@ from urllib.parse import urlparse
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+from .signing import Signing
+
 DIALECT = "ardupilotmega"
 MAGIC_V2, MAGIC_V1 = 0xFD, 0xFE
 UDP_MAX = 65535
@@ -50,10 +52,14 @@ def _reason(error: Exception) -> str:
 
 
 class FrameSplitter:
-    """Bytes in, (messages, rejection reasons) out. Streams keep a partial tail; datagrams don't."""
+    """Bytes in, (messages, rejection reasons) out. Streams keep a partial tail; datagrams don't.
 
-    def __init__(self, mav: dialect.MAVLink, stream: bool):
-        self.mav, self.stream, self._tail = mav, stream, b""
+    With `signing`, a frame's signature is checked (our way, see `signing`) before it is decoded;
+    the decoder itself never holds the key, so pymavlink's own check never runs. Messages carry
+    `signed`: whether a verified signature came with them."""
+
+    def __init__(self, stream: bool, signing: Signing | None = None):
+        self.mav, self.stream, self.signing, self._tail = dialect.MAVLink(None), stream, signing, b""
 
     def feed(self, data: bytes) -> tuple[list, list[str]]:
         data = self._tail + data
@@ -74,15 +80,21 @@ class FrameSplitter:
                 else:
                     reasons.append("truncated")
                 break
-            try:
-                message = self.mav.decode(bytearray(data[i:i + n]))
-            except dialect.MAVError as e:
-                reasons.append(_reason(e))
-                i += 1  # a magic byte inside junk: resynchronise on the next one
+            frame = data[i:i + n]
+            refused = self.signing.check(frame) if self.signing else None
+            if refused is None:
+                try:
+                    message = self.mav.decode(bytearray(frame))
+                except dialect.MAVError as e:
+                    refused = _reason(e)
+            if refused is not None:
+                reasons.append(refused)
+                i += 1  # perhaps a magic byte inside junk: resynchronise on the next one
                 continue
             if isinstance(message, dialect.MAVLink_unknown):
                 reasons.append("unknown_message")
             else:
+                message.signed = self.signing is not None and bool(frame[2] & dialect.MAVLINK_IFLAG_SIGNED)
                 messages.append(message)
             i += n
         return messages, reasons
@@ -197,12 +209,15 @@ class Link:
     """
 
     def __init__(self, url: str, *, system: int, component: int, on_frame: FrameHook | None = None,
-                 on_idle: Callable[[], bool] | None = None):
+                 on_idle: Callable[[], bool] | None = None, signing: Signing | None = None):
         self.url = url
         self.on_idle = on_idle  # called while waiting, one unit of work a call; True while work remains
+        self.signing = signing
         self.transport = _transport(url)
         self.mav = dialect.MAVLink(self.transport, srcSystem=system, srcComponent=component)
-        self.splitter = FrameSplitter(self.mav, self.transport.stream)
+        if signing is not None:
+            signing.sign_outgoing(self.mav)
+        self.splitter = FrameSplitter(self.transport.stream, signing)
         self.on_frame = on_frame
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
@@ -212,6 +227,8 @@ class Link:
         self.last_receive_wall: float | None = None
 
     def send(self, message) -> bytes:
+        if self.signing is not None:
+            self.signing.keep_near_wall_clock(self.mav)
         self.mav.send(message)
         frame = bytes(message.get_msgbuf())
         self.sent[message.get_type()] += 1
@@ -276,3 +293,13 @@ class Link:
 
     def close(self) -> None:
         self.transport.close()
+
+
+def exposure_warning(link: Link, signing: Signing | None) -> str | None:
+    """What to tell the user when a listening link is reachable from other hosts and unsigned."""
+    url = link.local_url
+    host = url.split(":")[1] if url.startswith("udpin:") else None
+    if host is None or signing is not None or host.startswith("127.") or host == "localhost":
+        return None
+    return (f"listening on {url} without signing: anyone who can reach this host can command the vehicle; "
+            "use --signing-key FILE, or listen on 127.0.0.1")

@@ -94,18 +94,18 @@ def test_junk_is_counted_once_per_datagram_by_reason_and_valid_frames_survive(pa
 
 def test_a_stream_transport_keeps_a_frame_split_across_reads():
     frame = packed(wire.odometry(1, [0, 0, 0], [1, 0, 0, 0], [0] * 6))
-    splitter = FrameSplitter(mavlink.MAVLink(None), stream=True)
+    splitter = FrameSplitter(stream=True)
     assert splitter.feed(frame[:7]) == ([], [])
     messages, reasons = splitter.feed(frame[7:] + frame[:3])
     assert [m.get_type() for m in messages] == ["ODOMETRY"] and reasons == []
     assert [m.get_type() for m in splitter.feed(frame[3:])[0]] == ["ODOMETRY"]
-    datagram = FrameSplitter(mavlink.MAVLink(None), stream=False)
+    datagram = FrameSplitter(stream=False)
     assert datagram.feed(frame[:7]) == ([], ["truncated"])
     assert datagram.feed(frame[7:]) == ([], ["garbage"])  # never glued to the previous datagram
 
 
 def test_sequence_gaps_are_counted_but_duplicates_and_late_frames_are_not():
-    splitter = FrameSplitter(mavlink.MAVLink(None), stream=False)
+    splitter = FrameSplitter(stream=False)
     sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     frames = []
     for _ in range(6):
