@@ -70,29 +70,37 @@ def bench_controller(seconds: float = 2.0, scenario: str = "paper_bgf", repeats:
     return figures
 
 
-def bench_cosim(scenario: str = "paper_bgf", repeats: int = 1, launch_args: dict | None = None) -> dict:
-    """`scenario` in lockstep over MAVLink with full logging (two processes, `uuv run`) and in
-    process (`uuv simulate`), in one invocation: both wall times and their ratio. Targets: >= 20x
-    real time over MAVLink, MAVLink / in-process wall <= 3."""
+def _best_mavlink_run(scenario, repeats: int, **launch_args) -> dict:
+    """The summary of the fastest (by loop wall time) of `repeats` successful `uuv run`s."""
     import tempfile
     from pathlib import Path
 
-    from .controller_plugin import load
     from .launcher import launch
+
+    runs = []
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as out:
+            summary = launch(scenario, Path(out), **launch_args)
+        if summary["exit_code"] != 0:
+            raise RuntimeError(f"the MAVLink run failed: {summary['outcome']}")
+        runs.append(summary)
+    return min(runs, key=lambda s: s["loop_wall_s"])
+
+
+def bench_cosim(scenario: str = "paper_bgf", repeats: int = 1) -> dict:
+    """`scenario` in lockstep over MAVLink with full logging (two processes, `uuv run`) and in
+    process (`uuv simulate`), in one invocation: both wall times and their ratio. Targets: >= 20x
+    real time over MAVLink, MAVLink / in-process wall <= 3."""
+    from .controller_plugin import load
     from .plant import plant_from_scenario
     from .scenario import load_scenario
 
     loaded = load_scenario(scenario)
-    cosim, inproc = [], []
+    best = _best_mavlink_run(loaded, repeats)
+    inproc = []
     for _ in range(repeats):
-        with tempfile.TemporaryDirectory() as out:
-            summary = launch(loaded, Path(out), **(launch_args or {}))
-        if summary["exit_code"] != 0:
-            raise RuntimeError(f"the MAVLink run failed: {summary['outcome']}")
-        cosim.append(summary)
         with plant_from_scenario(loaded) as plant:
             inproc.append(load("closed_loop")(loaded, plant).wall_s)
-    best = min(cosim, key=lambda s: s["loop_wall_s"])
     simulated, loop, total, local = best["duration_s"], best["loop_wall_s"], best["wall_s"], min(inproc)
     figures = {"simulated_s": simulated, "mavlink_loop_wall_s": loop, "mavlink_total_wall_s": total,
                "in_process_wall_s": local, "mavlink_real_time_factor": simulated / loop,
@@ -107,4 +115,34 @@ def bench_cosim(scenario: str = "paper_bgf", repeats: int = 1, launch_args: dict
     print(f"  ratio MAVLink / in process    : {loop / local:7.2f} loop, {total / local:.2f} whole run (target <= 3)")
     rtt = best["round_trip_ms"]
     print(f"  state -> command round trip   : median {rtt['median']:.3f} ms, p99 {rtt['p99']:.3f} ms")
+    return figures
+
+
+def bench_signing(scenario: str = "paper_bgf", repeats: int = 1) -> dict:
+    """The same lockstep run unsigned and with MAVLink 2 signing on both processes: the overhead of
+    signing every frame and verifying every received one, as a ratio of loop wall times."""
+    import os
+    import tempfile
+
+    from .scenario import load_scenario
+
+    loaded = load_scenario(scenario)
+    with tempfile.NamedTemporaryFile("wb", suffix=".key", delete=False) as key:
+        key.write(os.urandom(32))
+    try:
+        unsigned = _best_mavlink_run(loaded, repeats)
+        signed = _best_mavlink_run(loaded, repeats, bridge_args=["--signing-key", key.name],
+                                   controller_args=["--signing-key", key.name])
+    finally:
+        os.unlink(key.name)
+    figures = {"unsigned_loop_wall_s": unsigned["loop_wall_s"], "signed_loop_wall_s": signed["loop_wall_s"],
+               "ratio": signed["loop_wall_s"] / unsigned["loop_wall_s"]}
+    frames = sum(sum(m.values()) for m in signed["messages_sent"].values())
+    print(f"{scenario} in lockstep over MAVLink, {signed['duration_s']:.0f} s simulated, {frames} frames each way in all")
+    for label, run in (("unsigned", unsigned), ("signed", signed)):
+        rtt = run["round_trip_ms"]
+        print(f"  {label:<9}: loop {run['loop_wall_s']:6.2f} s wall = {run['real_time_factor']:5.1f}x real time; "
+              f"round trip median {rtt['median']:.3f} ms")
+    per_frame = (signed["loop_wall_s"] - unsigned["loop_wall_s"]) / frames * 1e6
+    print(f"  ratio signed / unsigned: {figures['ratio']:.3f} ({per_frame:+.1f} us per frame sent, both ends)")
     return figures

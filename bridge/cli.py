@@ -42,27 +42,52 @@ def _simulate(args) -> int:
     return 0
 
 
+def _signing(args):
+    from .signing import Signing, load_key
+    if not args.signing_key:
+        return None
+    return Signing(load_key(args.signing_key), allow_unsigned_heartbeat=args.allow_unsigned_heartbeat)
+
+
 def _bridge(args) -> int:
     from .vehicle import Bridge, Timing
     timing = Timing(command_timeout=args.command_timeout, connect_timeout=args.connect_timeout)
     return Bridge(_scenario(args), args.mavlink, args.log, realtime=args.realtime, rate=args.rate, timing=timing,
-                  summary_path=args.summary).run()
+                  summary_path=args.summary, signing=_signing(args)).run()
 
 
 def _controller(args) -> int:
     from .controller_plugin import load
     return load("process")(_scenario(args), args.mavlink, args.log, summary_path=args.summary,
-                           state_timeout=args.state_timeout, connect_timeout=args.connect_timeout)
+                           state_timeout=args.state_timeout, connect_timeout=args.connect_timeout,
+                           signing=_signing(args))
 
 
 def _run(args) -> int:
     from .launcher import default_run_dir, launch
     scenario = _scenario(args)
     out = Path(args.out) if args.out else default_run_dir(scenario)
-    summary = launch(scenario, out, duration=args.duration, realtime=args.realtime, rate=args.rate)
+    signing = _signing_arguments(args)
+    summary = launch(scenario, out, duration=args.duration, realtime=args.realtime, rate=args.rate,
+                     bridge_args=signing, controller_args=signing)
     _print_run_summary(summary)
     _write_json(args.json or out / "summary.json", summary)
     return summary["exit_code"]
+
+
+def _signing_arguments(args) -> list[str]:
+    """The signing options of `uuv run`, checked here, for both processes."""
+    if not args.signing_key:
+        return []
+    _signing(args)  # a bad key file fails now, not in two processes
+    return ["--signing-key", args.signing_key] + (["--allow-unsigned-heartbeat"] if args.allow_unsigned_heartbeat else [])
+
+
+def _log_repair(args) -> int:
+    from .mcap_read import repair_log
+    path = repair_log(args.file, out=args.file if args.in_place else args.output)
+    print(f"wrote {path}")
+    return 0
 
 
 def _print_run_summary(s: dict) -> None:
@@ -106,8 +131,11 @@ def _print_summary(summary: dict) -> None:
 
 
 def _bench_cosim(args) -> int:
-    from .bench import bench_cosim
-    bench_cosim(args.scenario, repeats=args.repeats)
+    from .bench import bench_cosim, bench_signing
+    if args.signing:
+        bench_signing(args.scenario, repeats=args.repeats)
+    else:
+        bench_cosim(args.scenario, repeats=args.repeats)
     return 0
 
 
@@ -146,6 +174,8 @@ def parser() -> argparse.ArgumentParser:
     bench_cosim.add_argument("--scenario", default="paper_bgf", help="scenario to fly (default: %(default)s)")
     bench_cosim.add_argument("--repeats", type=int, default=1, help="runs of each, the best is reported "
                              "(default: %(default)s)")
+    bench_cosim.add_argument("--signing", action="store_true", help="instead: the overhead of MAVLink 2 signing, "
+                             "signed vs unsigned runs side by side")
     bench_cosim.set_defaults(run=_bench_cosim)
 
     from .scenario import shipped_scenarios
@@ -181,6 +211,7 @@ def parser() -> argparse.ArgumentParser:
                      "logs/<timestamp>-<scenario>/)")
     run.add_argument("--json", metavar="FILE", help="write the summary as JSON to FILE (default: DIR/summary.json)")
     _add_realtime(run)
+    _add_signing(run)
     run.set_defaults(run=_run)
 
     bridge = commands.add_parser(
@@ -193,6 +224,7 @@ def parser() -> argparse.ArgumentParser:
     bridge.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
                         help="no valid command for S seconds: failsafe (zero wrench) (default: %(default)s)")
     _add_realtime(bridge)
+    _add_signing(bridge)
     bridge.set_defaults(run=_bridge)
 
     controller = commands.add_parser(
@@ -204,7 +236,20 @@ def parser() -> argparse.ArgumentParser:
     _add_process_arguments(controller, wire.DEFAULT_CONTROLLER_URL, "controller.mcap")
     controller.add_argument("--state-timeout", type=float, default=10.0, metavar="S",
                             help="no state for S seconds: neutral command and stop (default: %(default)s)")
+    _add_signing(controller)
     controller.set_defaults(run=_controller)
+
+    log = commands.add_parser("log", help="MCAP log tools").add_subparsers(dest="log_command", metavar="ACTION",
+                                                                          required=True)
+    repair = log.add_parser("repair", help="rewrite a torn MCAP log (killed writer) into a valid indexed one",
+                            description="Stream every complete record of FILE (a log whose writer was killed has "
+                            "no summary or footer and ends in a partial record) into a new, finished MCAP file "
+                            "with indexes, so any MCAP tool opens it. Default output: FILE.repaired.mcap.")
+    repair.add_argument("file", metavar="FILE", help="the MCAP file to repair")
+    where = repair.add_mutually_exclusive_group()
+    where.add_argument("-o", "--output", metavar="OUT", help="where to write the repaired file")
+    where.add_argument("--in-place", action="store_true", help="replace FILE (atomically)")
+    repair.set_defaults(run=_log_repair)
     return p
 
 
@@ -218,6 +263,15 @@ def _add_process_arguments(p, url: str, log: str) -> None:
                    help="how long to wait for the peer's first HEARTBEAT (default: %(default)s)")
 
 
+def _add_signing(p) -> None:
+    p.add_argument("--signing-key", metavar="FILE", help="sign every frame sent and accept only frames signed with "
+                   "this MAVLink 2 key: a file of exactly 32 bytes is the key, any other file a passphrase "
+                   "(SHA-256 of it is the key)")
+    p.add_argument("--allow-unsigned-heartbeat", action="store_true",
+                   help="with --signing-key: let unsigned HEARTBEAT and RADIO_STATUS through (routers, radios); "
+                   "they are never trusted to attach, detach or end a run")
+
+
 def _add_realtime(p) -> None:
     p.add_argument("--realtime", action="store_true", help="pace the simulation to the wall clock instead of lockstep")
     p.add_argument("--rate", type=float, default=1.0, metavar="R",
@@ -228,11 +282,13 @@ def main(argv=None) -> int:
     from .fmu import FmuBuildError
     from .link import LinkError
     from .plant import PlantError
+    from .mcap_read import LogFileError
     from .scenario import ScenarioError
+    from .signing import SigningError
     args = parser().parse_args(argv)
     try:
         return args.run(args)
-    except (ScenarioError, PlantError, FmuBuildError, LinkError, LookupError) as e:
+    except (ScenarioError, PlantError, FmuBuildError, LinkError, LookupError, SigningError, LogFileError) as e:
         print(f"uuv {args.command}: error: {e}", file=sys.stderr)
         return 2
 

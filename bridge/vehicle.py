@@ -29,15 +29,17 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from . import wire
-from .link import Link, LinkError
+from .link import Link, LinkError, exposure_warning
 from .mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from .plant import PlantError, plant_from_scenario
 from .scenario import Scenario
+from .signing import Signing
 
 EXIT_OK, EXIT_ERROR, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 2, 3, 4, 5
 COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
 SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) every 5 simulated s
 HEARTBEAT_PERIOD = 1.0  # s wall
+MAX_RESEND_INTERVAL = 0.5  # s wall
 DISARMED = "disarmed"  # the controller ended the run
 LISTENING = "uuv bridge: listening on"  # printed once the endpoint is open (uuv run waits for it)
 
@@ -53,13 +55,15 @@ class Timing:
     """Wall-clock limits of the link (s). Defaults tolerate a loaded CI machine."""
     connect_timeout: float = 30.0  # waiting for the controller's first HEARTBEAT
     command_timeout: float = 5.0  # no valid command for this long: failsafe
-    resend_interval: float = 0.2  # lockstep: re-send the state this often while waiting
+    resend_interval: float = 0.02  # lockstep: first re-send of the state; the interval then doubles
     failsafe_exit: float = 10.0  # real time: a failsafe this long ends the run
 
 
 @dataclass
 class Stats:
     retries: int = 0
+    max_retries_per_step: int = 0
+    duplicate_commands: int = 0
     failsafes: int = 0
     late_commands: int = 0
     rejected: Counter = field(default_factory=Counter)  # contract-level, by reason
@@ -71,10 +75,10 @@ class Bridge:
     """One run of a scenario's plant behind a MAVLink endpoint."""
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
-                 timing: Timing | None = None, summary_path=None):
+                 timing: Timing | None = None, summary_path=None, signing: Signing | None = None):
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate}")
-        self.scenario, self.url, self.realtime, self.rate = scenario, url, realtime, rate
+        self.scenario, self.url, self.realtime, self.rate, self.signing = scenario, url, realtime, rate, signing
         self.timing = timing or Timing()
         self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
         self.dt = scenario.run.dt
@@ -108,12 +112,16 @@ class Bridge:
     # -- the run -------------------------------------------------------------------------------------
     def run(self) -> int:
         install_signal_handlers()
-        self.log = RunLog(self.log_path, "bridge", link={"url": self.url, "profile": "sim"}, background="idle")
+        self.log = RunLog(self.log_path, "bridge", background="idle",
+                          link={"url": self.url, "profile": "sim", "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
             self.link = Link(self.url, system=wire.VEHICLE_SYSTEM, component=wire.VEHICLE_COMPONENT,
-                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
+                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
+            if exposure := exposure_warning(self.link, self.signing):
+                print(f"uuv bridge: warning: {exposure}", file=sys.stderr)
+                self.log.text(0, "warning", exposure)
             print(f"{LISTENING} {self.link.local_url}", flush=True)
             try:
                 with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
@@ -179,13 +187,14 @@ class Bridge:
         deadline = time.monotonic() + self.timing.connect_timeout
         while time.monotonic() < deadline:
             for msg in self._messages(0.1):
-                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS:
+                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_GCS and self._trusted(msg):
                     self.commander = (msg.get_srcSystem(), msg.get_srcComponent())
                     self.link.reply_to(msg.address)
                     self._heartbeat(force=True)
                     self._attached_wall = time.monotonic()
                     return True
-                self._refuse("unexpected_message")
+                if msg.get_type() != "HEARTBEAT":
+                    self._refuse("unexpected_message")
         self._event("error", f"no controller HEARTBEAT on {self.url} within {self.timing.connect_timeout} s")
         return False
 
@@ -211,18 +220,26 @@ class Bridge:
         return sent
 
     def _command_lockstep(self, sent: float):
-        """The wrench commanded for this step, DISARMED, or None after the failsafe."""
+        """The wrench commanded for this step, DISARMED, or None after the failsafe. While waiting the
+        state is re-sent with a doubling interval (a lost datagram either way costs one re-send)."""
         now = time.monotonic()
-        deadline, resend = now + self.timing.command_timeout, now + self.timing.resend_interval
+        deadline, interval = now + self.timing.command_timeout, self.timing.resend_interval
+        resend, retries = now + interval, 0
         while True:
             for msg in self._messages(max(0.0, min(deadline, resend) - time.monotonic())):
                 result = self._handle(msg)
                 if result is DISARMED:
                     return result
-                if result is not None:
-                    if result.time_usec == self.t_usec:
-                        self.stats.round_trip_s.append(time.monotonic() - sent)
-                        return result.wrench
+                if result is None:
+                    continue
+                if result.time_usec == self.t_usec:
+                    self.stats.round_trip_s.append(time.monotonic() - sent)
+                    self.stats.max_retries_per_step = max(self.stats.max_retries_per_step, retries)
+                    self._applied_usec = result.time_usec
+                    return result.wrench
+                if result.time_usec == self._applied_usec:
+                    self.stats.duplicate_commands += 1  # the answer to a re-sent or duplicated state
+                else:
                     self._refuse("stale_time")
             now = time.monotonic()
             if now >= deadline:
@@ -230,9 +247,11 @@ class Bridge:
                 return None
             if now >= resend:
                 self.stats.retries += 1
+                retries += 1
                 out = self.plant.outputs
                 self.link.send(wire.odometry(self.t_usec, out[0:3], out[3:7], out[7:13]))
-                resend = now + self.timing.resend_interval
+                interval = min(2 * interval, MAX_RESEND_INTERVAL)
+                resend = now + interval
             self._heartbeat()
 
     def _command_realtime(self, deadline: float, held: np.ndarray):
@@ -279,11 +298,24 @@ class Bridge:
         while self._inbox:
             yield self._inbox.popleft()
 
+    def _trusted(self, msg) -> bool:
+        """With signing on, only a verified signature makes a HEARTBEAT count (unsigned ones may be let
+        through, for routers and radios, but they never move the link or the run)."""
+        return self.link.signing is None or msg.signed
+
     def _handle(self, msg):
-        """A received message: a valid `Command` (any step), DISARMED, or None (refused or no command)."""
+        """A received message: a valid `Command` (any step), DISARMED, or None (refused or no command).
+        Nothing a peer sends can raise out of the loop: a handler error is counted and logged."""
+        try:
+            return self._dispatch(msg)
+        except Exception:
+            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
+            return self._refuse("handler_error")
+
+    def _dispatch(self, msg):
         kind, source = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "HEARTBEAT":
-            if source == self.commander:
+            if source == self.commander and self._trusted(msg):
                 self.link.reply_to(msg.address)  # a restarted controller may come back on a new port
             return None
         if source != self.commander:
@@ -300,11 +332,15 @@ class Bridge:
         if kind in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET"):
             self._reference(msg)
             return None
-        if kind == "COMMAND_LONG" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        if kind == "COMMAND_LONG":
             if msg.target_system != wire.VEHICLE_SYSTEM:
                 return self._refuse("wrong_target")
-            self.link.send(mavlink.MAVLink_command_ack_message(msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0,
-                                                               *source))
+            supported = msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+            self.link.send(mavlink.MAVLink_command_ack_message(
+                msg.command, mavlink.MAV_RESULT_ACCEPTED if supported else mavlink.MAV_RESULT_UNSUPPORTED, 0, 0,
+                *source))
+            if not supported:
+                return self._refuse("unsupported_command")
             if msg.param1 == 0:
                 self._event("info", f"controller disarmed at t = {self.k * self.dt:.2f} s: run complete")
                 return DISARMED
@@ -346,7 +382,8 @@ class Bridge:
 
     def counters(self) -> dict[str, int]:
         link = self.link
-        return {"retries": self.stats.retries, "failsafes": self.stats.failsafes,
+        return {"retries": self.stats.retries, "max_retries_per_step": self.stats.max_retries_per_step,
+                "duplicate_commands": self.stats.duplicate_commands, "failsafes": self.stats.failsafes,
                 "late_commands": self.stats.late_commands, "sequence_gaps": link.sequence_gaps,
                 **{f"rejected_frame_{k}": v for k, v in link.rejected.items()},
                 **{f"rejected_{k}": v for k, v in self.stats.rejected.items()}}

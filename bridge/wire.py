@@ -23,6 +23,9 @@ NAN_COVARIANCE = [math.nan] + [0.0] * 20  # NaN first element: covariance unknow
 CONTROL_SLACK = 1e-6  # |controls| may exceed 1 by float32 rounding only
 QUATERNION_SLACK = 1e-3  # a float32 unit quaternion is unit to ~1e-7; more means corruption
 TARGET_PERIOD_S = 0.1  # the controller reports its reference at 10 Hz of simulated time
+MAX_TIME_JUMP_S = 1.0  # a vehicle's time_usec advances by a step at a time; a leap larger than this is refused
+# what a real underwater vehicle's state can be; beyond it an ODOMETRY is corrupt, not a state
+MAX_POSITION_M, MAX_SPEED_M_S, MAX_RATE_RAD_S = 1e5, 100.0, 100.0
 _POSITION_ONLY = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
                   | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
                   | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
@@ -73,6 +76,9 @@ def state_from_odometry(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         raise WireError("non_finite", "ODOMETRY carries NaN or Inf")
     if abs(np.linalg.norm(quat) - 1.0) > QUATERNION_SLACK:
         raise WireError("out_of_range", f"ODOMETRY quaternion norm {np.linalg.norm(quat):.6f} is not 1")
+    if (np.max(np.abs(pos)) > MAX_POSITION_M or np.max(np.abs(nu[:3])) > MAX_SPEED_M_S
+            or np.max(np.abs(nu[3:])) > MAX_RATE_RAD_S):
+        raise WireError("out_of_range", f"ODOMETRY position {pos.tolist()} or twist {nu.tolist()} beyond any vehicle")
     return msg.time_usec, pos, quat, nu
 
 

@@ -24,12 +24,14 @@ from bridge import wire
 from bridge.link import Link, LinkError
 from bridge.mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from bridge.scenario import Scenario
+from bridge.signing import Signing
 
 from .closed_loop import run_from_states
 from .node import Controller, ControllerInputError
 from .quaternion import Rquat
 
 EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE = 0, 2, 4
+CONNECTED = "uuv controller: talking from"  # printed once the endpoint is open
 HEARTBEAT_PERIOD = 1.0  # s wall
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
@@ -43,8 +45,9 @@ class Timing:
 
 
 class ControllerProcess:
-    def __init__(self, scenario: Scenario, url: str, log_path, *, timing: Timing | None = None, summary_path=None):
-        self.scenario, self.url = scenario, url
+    def __init__(self, scenario: Scenario, url: str, log_path, *, timing: Timing | None = None, summary_path=None,
+                 signing: Signing | None = None):
+        self.scenario, self.url, self.signing = scenario, url, signing
         self.timing = timing or Timing()
         self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
         self.controller = Controller(scenario)
@@ -65,12 +68,14 @@ class ControllerProcess:
 
     def run(self) -> int:
         install_signal_handlers()
-        self.log = RunLog(self.log_path, "controller", link={"url": self.url, "profile": "sim"}, background="idle")
+        self.log = RunLog(self.log_path, "controller", background="idle",
+                          link={"url": self.url, "profile": "sim", "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
             self.link = Link(self.url, system=wire.CONTROLLER_SYSTEM, component=wire.CONTROLLER_COMPONENT,
-                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work)
+                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
+            print(f"{CONNECTED} {self.link.local_url}", flush=True)
             try:
                 code = self._fly()
             except (KeyboardInterrupt, SystemExit) as stop:
@@ -120,28 +125,45 @@ class ControllerProcess:
             self._heartbeat()
             messages = self.link.receive(0.1)
             for i, msg in enumerate(messages):
-                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_SUBMARINE:
+                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_SUBMARINE and self._trusted(msg):
                     self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
                     self._event("info", f"vehicle {self.vehicle} found on {self.url}; flying {self.scenario.name}")
                     return messages[i + 1:]
         self._event("error", f"no vehicle HEARTBEAT on {self.url} within {self.timing.connect_timeout} s")
         return None
 
+    def _trusted(self, msg) -> bool:
+        """With signing on, only a verified HEARTBEAT may end the run (unsigned ones are tolerated)."""
+        return self.link.signing is None or msg.signed
+
     def _handle(self, msg):
-        """"state" for a fresh ODOMETRY answered, an exit code when the run is over, else None."""
+        """"state" for a fresh ODOMETRY answered, an exit code when the run is over, else None.
+        Nothing a peer sends can raise out of the loop: a handler error is counted and logged."""
+        try:
+            return self._dispatch(msg)
+        except Exception:
+            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
+            return self._refuse("handler_error")
+
+    def _dispatch(self, msg):
         kind = msg.get_type()
         if (msg.get_srcSystem(), msg.get_srcComponent()) != self.vehicle:
             return self._refuse("wrong_source")
         if kind == "ODOMETRY":
             return self._on_state(msg)
-        if kind == "HEARTBEAT" and msg.system_status == mavlink.MAV_STATE_POWEROFF:
-            if self.outcome != "complete":
-                self.outcome = "vehicle ended the run"
-                self._event("warning", "the vehicle ended the run (HEARTBEAT POWEROFF)")
-            return EXIT_OK
+        if kind == "HEARTBEAT":
+            if msg.system_status == mavlink.MAV_STATE_POWEROFF and self._trusted(msg):
+                if self.outcome != "complete":
+                    self.outcome = "vehicle ended the run"
+                    self._event("warning", "the vehicle ended the run (HEARTBEAT POWEROFF)")
+                return EXIT_OK
+            return None
         if kind == "STATUSTEXT":
             self.log.text(self.sim_ns(), "warning", f"vehicle: {msg.text}")
-        return None
+            return None
+        if kind == "COMMAND_ACK":
+            return None if msg.target_system in (0, wire.CONTROLLER_SYSTEM) else self._refuse("wrong_target")
+        return self._refuse("unexpected_message")
 
     def _on_state(self, msg):
         try:
@@ -153,6 +175,8 @@ class ControllerProcess:
                 self.link.send(self._last_command)  # a re-sent state: our answer was lost
                 return "state"
             return self._refuse("stale_time")
+        if self._last_usec is not None and t_usec > self._last_usec + wire.usec(wire.MAX_TIME_JUMP_S):
+            return self._refuse("future_time")  # a vehicle clock does not leap: one that does would lock us out
         self.t_usec = t_usec
         try:
             wrench = self.controller.update(t_usec * 1e-6, pos, quat, nu)
@@ -184,7 +208,8 @@ class ControllerProcess:
         self.link.send(command)
         while time.monotonic() < deadline:
             for msg in self.link.receive(0.2):
-                if msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+                if (msg.get_type() == "COMMAND_ACK" and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+                        and (msg.get_srcSystem(), msg.get_srcComponent()) == self.vehicle):
                     acknowledged = True
                     self._event("info", f"reference flown (sigma = {self.controller.sigma:.2f} s); vehicle disarmed")
                 elif self._handle(msg) == EXIT_OK:  # the vehicle's POWEROFF HEARTBEAT
@@ -252,7 +277,8 @@ class ControllerProcess:
 
 
 def serve(scenario: Scenario, url: str, log_path, *, summary_path=None, state_timeout: float = 10.0,
-          connect_timeout: float = 30.0) -> int:
+          connect_timeout: float = 30.0, signing: Signing | None = None) -> int:
     """The `uuv controller` process (entry point `uuv.controller:process`); returns its exit code."""
     timing = Timing(connect_timeout=connect_timeout, state_timeout=state_timeout)
-    return ControllerProcess(scenario, url, log_path, timing=timing, summary_path=summary_path).run()
+    return ControllerProcess(scenario, url, log_path, timing=timing, summary_path=summary_path,
+                             signing=signing).run()

@@ -11,6 +11,7 @@ import numpy as np
 
 from bridge.mcap_read import read_run
 from bridge.vehicle import LISTENING
+from controller.process import CONNECTED
 
 
 def uuv(*args) -> list[str]:
@@ -21,18 +22,29 @@ class Processes:
     """`uuv bridge` and `uuv controller` started by hand, so a test can reach the bridge's port, kill
     either one, or inject datagrams while they run."""
 
-    def __init__(self, out: Path, scenario: str, duration: float, bridge_args=(), controller_args=()):
-        self.out = out
-        common = ["--scenario", scenario, "--duration", duration]
-        self.bridge = subprocess.Popen(uuv("bridge", *common, "--mavlink", "udpin:127.0.0.1:0", "--log",
+    def __init__(self, out: Path, scenario: str, duration: float, bridge_args=(), controller_args=(),
+                 via=None):
+        """`via(port) -> port`: put something (a lossy proxy) between the controller and the bridge."""
+        self.out, self.common = out, ["--scenario", scenario, "--duration", duration]
+        self.bridge = subprocess.Popen(uuv("bridge", *self.common, "--mavlink", "udpin:127.0.0.1:0", "--log",
                                            out / "bridge.mcap", "--summary", out / "bridge_summary.json",
                                            *bridge_args), stdout=subprocess.PIPE, text=True)
         line = self.bridge.stdout.readline()
         assert line.startswith(LISTENING), line
         self.port = int(line.rsplit(":", 1)[1])
-        self.controller = subprocess.Popen(uuv("controller", *common, "--mavlink", f"udpout:127.0.0.1:{self.port}",
-                                               "--log", out / "controller.mcap", "--summary",
-                                               out / "controller_summary.json", *controller_args))
+        self.controller_args, self.via = controller_args, via
+        self.controller = self.start_controller()
+
+    def start_controller(self, log_name: str = "controller") -> subprocess.Popen:
+        port = self.via(self.port) if self.via else self.port
+        controller = subprocess.Popen(uuv("controller", *self.common, "--mavlink", f"udpout:127.0.0.1:{port}",
+                                          "--log", self.out / f"{log_name}.mcap", "--summary",
+                                          self.out / f"{log_name}_summary.json", *self.controller_args),
+                                      stdout=subprocess.PIPE, text=True)
+        line = controller.stdout.readline()
+        assert line.startswith(CONNECTED), line
+        self.controller_port = int(line.rsplit(":", 1)[1])
+        return controller
 
     def wait(self, timeout: float = 120.0) -> tuple[int, int]:
         return self.bridge.wait(timeout), self.controller.wait(timeout)

@@ -83,7 +83,8 @@ def test_the_summary_has_the_simulate_keys_and_the_message_counts(run):
     assert len(summary["peak_requested_wrench"]) == len(summary["peak_applied_wrench"]) == 6
     assert len(summary["final_parameter_estimate"]) == 18
     steps = round(DURATION / 0.01)
-    assert summary["messages_sent"]["bridge"]["ODOMETRY"] == steps + 1
+    retries = summary["counters"]["bridge"]["retries"]  # a state re-sent after a slow answer
+    assert summary["messages_sent"]["bridge"]["ODOMETRY"] == steps + 1 + retries
     assert summary["messages_sent"]["controller"]["HIL_ACTUATOR_CONTROLS"] == steps
     assert summary["real_time_factor"] > 1
 
