@@ -16,7 +16,7 @@ from datetime import datetime
 from pathlib import Path
 
 from .scenario import Scenario
-from .vehicle import LISTENING
+from .wire import CONNECTED, LISTENING
 
 GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
 
@@ -47,7 +47,9 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
     if bridge_url is not None:
         processes["controller"] = subprocess.Popen(_uuv(
             "controller", *common, "--mavlink", "udpout:" + bridge_url.split(":", 1)[1], "--log",
-            files["controller"], "--summary", summaries["controller"], *controller_args))
+            files["controller"], "--summary", summaries["controller"], *controller_args),
+            stdout=subprocess.PIPE, text=True)
+        _wait_for_line(processes["controller"], CONNECTED)
     try:
         codes = _wait(processes)
     except KeyboardInterrupt:
@@ -59,16 +61,22 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
 
 
 def _wait_until_listening(bridge: subprocess.Popen) -> str | None:
-    """The URL the bridge listens on, once it says so (None if it ends first); its further output
-    is passed through."""
-    url = None
-    for line in bridge.stdout:
-        if line.startswith(LISTENING):
-            url = line[len(LISTENING):].strip()
+    """The URL the bridge listens on, once it says so (None if it ends first)."""
+    line = _wait_for_line(bridge, LISTENING)
+    return line[len(LISTENING):].strip() if line else None
+
+
+def _wait_for_line(process: subprocess.Popen, prefix: str) -> str | None:
+    """The first line of the process's stdout that starts with `prefix` (None if it ends first); the
+    lines before and after it are passed through to ours."""
+    found = None
+    for line in process.stdout:
+        if line.startswith(prefix):
+            found = line
             break
         sys.stdout.write(line)
-    threading.Thread(target=lambda: sys.stdout.writelines(bridge.stdout), daemon=True).start()
-    return url
+    threading.Thread(target=lambda: sys.stdout.writelines(process.stdout), daemon=True).start()
+    return found
 
 
 def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:

@@ -41,7 +41,6 @@ SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) e
 HEARTBEAT_PERIOD = 1.0  # s wall
 MAX_RESEND_INTERVAL = 0.5  # s wall
 DISARMED = "disarmed"  # the controller ended the run
-LISTENING = "uuv bridge: listening on"  # printed once the endpoint is open (uuv run waits for it)
 
 
 @dataclass(frozen=True)
@@ -122,7 +121,7 @@ class Bridge:
             if exposure := exposure_warning(self.link, self.signing):
                 print(f"uuv bridge: warning: {exposure}", file=sys.stderr)
                 self.log.text(0, "warning", exposure)
-            print(f"{LISTENING} {self.link.local_url}", flush=True)
+            print(f"{wire.LISTENING} {self.link.local_url}", flush=True)
             try:
                 with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
                     self.log.fmu(self.plant.guid, path=str(self.plant.fmu_files.fmu))

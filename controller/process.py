@@ -31,7 +31,6 @@ from .node import Controller, ControllerInputError
 from .quaternion import Rquat
 
 EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE = 0, 2, 4
-CONNECTED = "uuv controller: talking from"  # printed once the endpoint is open
 HEARTBEAT_PERIOD = 1.0  # s wall
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
@@ -75,7 +74,7 @@ class ControllerProcess:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
             self.link = Link(self.url, system=wire.CONTROLLER_SYSTEM, component=wire.CONTROLLER_COMPONENT,
                              on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
-            print(f"{CONNECTED} {self.link.local_url}", flush=True)
+            print(f"{wire.CONNECTED} {self.link.local_url}", flush=True)
             try:
                 code = self._fly()
             except (KeyboardInterrupt, SystemExit) as stop:

@@ -10,8 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from bridge.mcap_read import read_run
-from bridge.vehicle import LISTENING
-from controller.process import CONNECTED
+from bridge.wire import CONNECTED, LISTENING
 
 
 def uuv(*args) -> list[str]:
