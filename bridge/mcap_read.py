@@ -7,13 +7,13 @@ which one it was (`Tail`): `read_run` collects every message by topic; `repair` 
 into a new Writer, which writes the indexes, statistics and footer the killed writer never did.
 """
 
-import json
 import os
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import orjson
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
@@ -110,7 +110,7 @@ def read_run(path: str | os.PathLike) -> RunFile:
     for record in _scan(path, tail):
         if isinstance(record, Message):
             channel = run.channels[record.channel_id]
-            data = json.loads(record.data) if channel.message_encoding == "json" else bytes(record.data)
+            data = orjson.loads(record.data) if channel.message_encoding == "json" else bytes(record.data)
             run.topics[channel.topic].append(Record(record.log_time, record.publish_time, data, channel))
         elif isinstance(record, Schema):
             schemas[record.id] = record.name
