@@ -1,0 +1,112 @@
+"""`uuv report`: PNG figures and a Markdown summary of one run, or of several overlaid and compared.
+
+`write_report(runs, out)` draws every figure of `figures.FIGURES` that the runs' logs allow, writes
+`report.md` (the runs, how their logs ended, a metrics table with a difference column per further
+run, the final parameter estimates against the truth, the figures) and `metrics.json` (the same
+metrics at full precision, by run). The metrics are `metrics.tracking`: the definitions of
+`uuv simulate`, recomputed from the logs.
+"""
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+from . import figures
+from .metrics import STATE, tracking
+from .runs import LoggedRun
+
+# (label, how to read it from `metrics.tracking`): the rows of the metrics table.
+METRIC_ROWS: list[tuple[str, Callable[[dict], float]]] = [
+    ("simulated time (s)", lambda m: m["duration_s"]),
+    ("control steps", lambda m: m["steps"]),
+    ("reference time reached σ_end (s)", lambda m: m["sigma_end_s"]),
+    ("RMS position error (m)", lambda m: m["rms_position_error_m"]),
+    ("max position error (m)", lambda m: m["max_position_error_m"]),
+    ("RMS attitude error (rad)", lambda m: m["rms_attitude_error_rad"]),
+    ("max attitude error (rad)", lambda m: m["max_attitude_error_rad"]),
+    ("peak saturation margin μ", lambda m: m["peak_margin"]),
+    ("min σ̇", lambda m: m["min_sigma_dot"]),
+    *[(f"peak requested |{axis}| ({unit})", lambda m, k=k: m["peak_requested_wrench"][k])
+      for k, (axis, unit) in enumerate(zip(figures.AXES, ["N"] * 3 + ["N·m"] * 3))],
+    *[(f"peak applied |{axis}| ({unit})", lambda m, k=k: m["peak_applied_wrench"][k])
+      for k, (axis, unit) in enumerate(zip(figures.AXES, ["N"] * 3 + ["N·m"] * 3))],
+]
+
+
+def number(value) -> str:
+    """How the report writes a number (the tests read the table back with the same function)."""
+    return str(value) if isinstance(value, int) else f"{value:.4g}"
+
+
+def write_report(runs: list[LoggedRun], out: Path, *, title: str | None = None,
+                 progress: Callable[[str], None] = print) -> Path:
+    """Figures, report.md and metrics.json of `runs` in `out`; returns the path of report.md."""
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = {run.label: tracking(run) for run in runs if STATE in run}
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    lines = [f"# {title or 'Run report: ' + ', '.join(run.label for run in runs)}", "", *runs_table(runs), ""]
+    if metrics:
+        lines += ["## Metrics", "", ("Computed from the logs with the definitions of `uuv simulate` (`summary.json`)."
+                                     " Errors are the controller's (its measurement against its reference)."), "",
+                  *_metrics_table(metrics), "", "## Final parameter estimates", "",
+                  *_parameter_table(runs, metrics), ""]
+    lines += ["## Figures", ""]
+    for i, spec in enumerate(figures.FIGURES, 1):
+        drawn = [run for run in runs if all(topic in run for topic in spec.needs)]
+        missing = [run.label for run in runs if run not in drawn]
+        if drawn:
+            figures.draw(spec, drawn).savefig(out / f"{spec.name}.png")
+            lines += [f"### {spec.title}", "", f"![{spec.title}]({spec.name}.png)", ""]
+            progress(f"  figure {i}/{len(figures.FIGURES)}: {out / spec.name}.png")
+        if missing:
+            lines += [f"Not drawn for {', '.join(missing)}: no {' or '.join(spec.needs)} in the logs.", ""]
+    path = out / "report.md"
+    path.write_text("\n".join(lines))
+    return path
+
+
+def markdown_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """A Markdown table; a | inside a cell is escaped."""
+    def line(cells):
+        return "| " + " | ".join(cell.replace("|", "\\|") for cell in cells) + " |"
+    return [line(header), "|" + "---|" * len(header)] + [line(row) for row in rows]
+
+
+def log_status(run: LoggedRun) -> str:
+    """How the run's files ended: complete, or where each torn one stops."""
+    torn = run.torn
+    if not torn:
+        return "complete"
+    return "; ".join(f"{process}.mcap torn ({tail.reason}): read up to t = {tail.last_log_time / 1e9:.2f} s"
+                     if tail.last_log_time is not None else f"{process}.mcap torn before any message"
+                     for process, tail in torn.items())
+
+
+def runs_table(runs: list[LoggedRun]) -> list[str]:
+    rows = []
+    for run in runs:
+        scenario, summary = run.scenario, run.summary
+        outcome = (", ".join(f"{who} {what}" for who, what in summary["outcome"].items())
+                   if summary and "outcome" in summary else "no summary.json")
+        rows.append([run.label, scenario.name if scenario else "?", scenario.controller.law if scenario else "?",
+                     outcome, log_status(run), f"`{run.path}`"])
+    return markdown_table(["run", "scenario", "law", "outcome", "logs", "folder"], rows)
+
+
+def _metrics_table(metrics: dict[str, dict]) -> list[str]:
+    labels = list(metrics)
+    first, others = labels[0], labels[1:]
+    rows = []
+    for name, read in METRIC_ROWS:
+        values = [read(metrics[label]) for label in labels]
+        rows.append([name, *map(number, values), *(number(v - values[0]) for v in values[1:])])
+    return markdown_table(["metric", *labels, *(f"{other} − {first}" for other in others)], rows)
+
+
+def _parameter_table(runs: list[LoggedRun], metrics: dict[str, dict]) -> list[str]:
+    truths = {run.scenario.plant.parameters for run in runs if run.label in metrics}
+    truth = truths.pop()
+    note = [] if not truths else ["", "The runs fly plants with different parameters; the truth column is one of them."]
+    rows = [[f"{name} ({unit})", number(truth[k]), *(number(m["final_parameter_estimate"][k]) for m in metrics.values())]
+            for k, (name, unit) in enumerate(zip(figures.PARAMETER_NAMES, figures.PARAMETER_UNITS))]
+    return markdown_table(["parameter", "truth", *metrics], rows) + note
