@@ -51,10 +51,12 @@ def _grid(fig: Figure, rows: int, cols: int = 1):
     return axes
 
 
-def _legend(fig: Figure, runs: list[LoggedRun], extra: tuple[tuple[str, dict], ...] = ()) -> None:
-    """One legend for the figure: a colour per run, then line styles that mean the same in every panel."""
-    handles = [Line2D([], [], color=_colour(i), lw=2) for i in range(len(runs))]
-    labels = [run.label for run in runs]
+def _legend(fig: Figure, runs: list[LoggedRun], extra: tuple[tuple[str, dict], ...] = (), drawn=None) -> None:
+    """One legend for the figure: a colour per run (of those `drawn`, default all), then line styles that
+    mean the same in every panel."""
+    shown = [(i, run) for i, run in enumerate(runs) if drawn is None or run in drawn]
+    handles = [Line2D([], [], color=_colour(i), lw=2) for i, _ in shown]
+    labels = [run.label for _, run in shown]
     for label, style in extra:
         handles.append(Line2D([], [], **({"color": "0.3"} | style)))
         labels.append(label)
@@ -148,9 +150,10 @@ def _gain(fig: Figure, runs: list[LoggedRun]) -> None:
 
 def _prediction_error(fig: Figure, runs: list[LoggedRun]) -> None:
     force_ax, torque_ax = _grid(fig, 2)[:, 0]
+    bgf = [run for run in runs if run.scenario.controller.law == "bgf"]  # only BGF predicts the wrench
     for i, run in enumerate(runs):
-        if run.scenario.controller.law != "bgf":
-            continue  # only BGF predicts the wrench
+        if run not in bgf:
+            continue
         state = run[STATE]
         force_ax.plot(state.t, np.linalg.norm(state["e1"][:, :3], axis=1), color=_colour(i), **_VEHICLE)
         torque_ax.plot(state.t, np.linalg.norm(state["e1"][:, 3:], axis=1), color=_colour(i), **_VEHICLE)
@@ -158,7 +161,7 @@ def _prediction_error(fig: Figure, runs: list[LoggedRun]) -> None:
         ax.set_yscale("log")
         ax.set_ylim(bottom=ax.get_ylim()[1] * 1e-8)  # e1(0) = 0 would stretch the axis to rounding noise
         ax.set_ylabel(label)
-    _legend(fig, [run for run in runs if run.scenario.controller.law == "bgf"])
+    _legend(fig, runs, drawn=bgf)
 
 
 def _scaling(fig: Figure, runs: list[LoggedRun]) -> None:
