@@ -239,6 +239,9 @@ def parser() -> argparse.ArgumentParser:
     _add_signing(controller)
     controller.set_defaults(run=_controller)
 
+    from .analysis_cli import add_commands
+    add_commands(commands)  # report, paper, animate, export: the tools that read a run's logs
+
     log = commands.add_parser("log", help="MCAP log tools").add_subparsers(dest="log_command", metavar="ACTION",
                                                                           required=True)
     repair = log.add_parser("repair", help="rewrite a torn MCAP log (killed writer) into a valid indexed one",
