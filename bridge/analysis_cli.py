@@ -109,7 +109,7 @@ def add_commands(commands) -> None:
         "(the X the unscaled trajectory needs) as `uuv run` does, then write DIR/paper.md: each claim of the "
         "paper (BGF tracks better, requests smaller and smoother wrenches, converges faster; scaling keeps X near "
         "the 500 N limit where 6000 N was needed) with our numbers and a verdict, and the Fig. 5 and Fig. 6 "
-        "reports in DIR/fig5 and DIR/fig6. The four full runs take about a minute.")
+        "reports in DIR/fig5 and DIR/fig6. The four full runs take about 1.5 minutes.")
     paper.add_argument("--out", metavar="DIR", help="folder for the runs and the report (default: "
                        "logs/<timestamp>-paper/)")
     paper.add_argument("--duration", type=float, metavar="S", help="reference seconds to fly in each run, "
