@@ -51,7 +51,10 @@ def _signing(args):
 
 def _bridge(args) -> int:
     from .vehicle import Bridge, Timing
-    timing = Timing(command_timeout=args.command_timeout, connect_timeout=args.connect_timeout)
+    timing = Timing(command_timeout=args.command_timeout, connect_timeout=args.connect_timeout,
+                    failsafe_exit=args.failsafe_exit)
+    if args.profile == "ardusub":
+        from .ardusub_vehicle import ArduSubBridge as Bridge
     return Bridge(_scenario(args), args.mavlink, args.log, realtime=args.realtime, rate=args.rate, timing=timing,
                   summary_path=args.summary, signing=_signing(args)).run()
 
@@ -60,16 +63,16 @@ def _controller(args) -> int:
     from .controller_plugin import load
     return load("process")(_scenario(args), args.mavlink, args.log, summary_path=args.summary,
                            state_timeout=args.state_timeout, connect_timeout=args.connect_timeout,
-                           signing=_signing(args))
+                           signing=_signing(args), profile=args.profile)
 
 
 def _run(args) -> int:
     from .launcher import default_run_dir, launch
     scenario = _scenario(args)
     out = Path(args.out) if args.out else default_run_dir(scenario)
-    signing = _signing_arguments(args)
-    summary = launch(scenario, out, duration=args.duration, realtime=args.realtime, rate=args.rate,
-                     bridge_args=signing, controller_args=signing)
+    common = _signing_arguments(args) + ["--profile", args.profile]
+    summary = launch(scenario, out, duration=args.duration, realtime=args.realtime or args.profile == "ardusub",
+                     rate=args.rate, bridge_args=common, controller_args=common)
     _print_run_summary(summary)
     _write_json(args.json or out / "summary.json", summary)
     return summary["exit_code"]
@@ -103,7 +106,7 @@ def _print_run_summary(s: dict) -> None:
         problems = {k: v for k, v in s["counters"][who].items() if v}
         if problems:
             print(f"  {'':<10} counters: {problems}")
-    if s.get("round_trip_ms"):
+    if (s.get("round_trip_ms") or {}).get("median") is not None:
         rtt = s["round_trip_ms"]
         print(f"  state -> command round trip: median {rtt['median']:.3f} ms, p99 {rtt['p99']:.3f} ms, "
               f"max {rtt['max']:.3f} ms")
@@ -212,6 +215,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--json", metavar="FILE", help="write the summary as JSON to FILE (default: DIR/summary.json)")
     _add_realtime(run)
     _add_signing(run)
+    _add_profile(run)
     run.set_defaults(run=_run)
 
     bridge = commands.add_parser(
@@ -223,8 +227,11 @@ def parser() -> argparse.ArgumentParser:
     _add_process_arguments(bridge, wire.DEFAULT_BRIDGE_URL, "bridge.mcap")
     bridge.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
                         help="no valid command for S seconds: failsafe (zero wrench) (default: %(default)s)")
+    bridge.add_argument("--failsafe-exit", type=float, default=10.0, metavar="S",
+                        help="in real time, a failsafe that lasts S more seconds ends the run (default: %(default)s)")
     _add_realtime(bridge)
     _add_signing(bridge)
+    _add_profile(bridge)
     bridge.set_defaults(run=_bridge)
 
     controller = commands.add_parser(
@@ -237,6 +244,7 @@ def parser() -> argparse.ArgumentParser:
     controller.add_argument("--state-timeout", type=float, default=10.0, metavar="S",
                             help="no state for S seconds: neutral command and stop (default: %(default)s)")
     _add_signing(controller)
+    _add_profile(controller)
     controller.set_defaults(run=_controller)
 
     from .analysis_cli import add_commands
@@ -264,6 +272,12 @@ def _add_process_arguments(p, url: str, log: str) -> None:
     p.add_argument("--duration", type=float, metavar="S", help="reference seconds to fly (default: the scenario's)")
     p.add_argument("--connect-timeout", type=float, default=30.0, metavar="S",
                    help="how long to wait for the peer's first HEARTBEAT (default: %(default)s)")
+
+
+def _add_profile(p) -> None:
+    p.add_argument("--profile", choices=("sim", "ardusub"), default="sim",
+                   help="sim: ODOMETRY / HIL_ACTUATOR_CONTROLS, lockstep possible; ardusub: what a real ArduSub "
+                   "offers in MANUAL mode (MANUAL_CONTROL or RC override, wall-clock paced) (default: %(default)s)")
 
 
 def _add_signing(p) -> None:

@@ -19,6 +19,7 @@ from .scenario import Scenario
 from .wire import CONNECTED, LISTENING
 
 GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
+FAILED_GRACE_S = 10.0
 
 
 def default_run_dir(scenario: Scenario, root: str | os.PathLike = "logs") -> Path:
@@ -80,12 +81,14 @@ def _wait_for_line(process: subprocess.Popen, prefix: str) -> str | None:
 
 
 def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:
-    """Both exit codes; once one has ended the other gets GRACE_S, then SIGTERM, then SIGKILL."""
+    """Both exit codes; once one has ended the other gets GRACE_S (FAILED_GRACE_S if the first
+    failed: it has its own timeouts, but nothing to wait for), then SIGTERM, then SIGKILL."""
     while all(p.poll() is None for p in processes.values()):
         time.sleep(0.05)
+    grace = GRACE_S if all(p.poll() in (None, 0) for p in processes.values()) else FAILED_GRACE_S
     for p in processes.values():
         try:
-            p.wait(GRACE_S)
+            p.wait(grace)
         except subprocess.TimeoutExpired:
             p.terminate()
             try:

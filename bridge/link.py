@@ -202,7 +202,8 @@ class Link:
     """A MAVLink 2 endpoint with our system/component ids.
 
     `receive(timeout)` waits up to `timeout` seconds for data, then drains everything waiting and
-    returns the valid messages, each tagged with the `address` it came from; `rejected` counts the
+    returns the valid messages, each tagged with the `address` it came from and when it was
+    `received` (monotonic); `rejected` counts the
     rest by reason, `received`/`sent` by type, `sequence_gaps` the frames a peer's sequence numbers
     say were lost. A listening (udpin) link sends nowhere until its owner calls `reply_to(address)`
     for a sender it trusts: a stray datagram cannot divert the vehicle's telemetry.
@@ -247,6 +248,7 @@ class Link:
                 self.last_receive_wall = time.monotonic()
             for message in valid:
                 message.address = self.transport.last_sender
+                message.received = self.last_receive_wall
                 self._count(message)
                 messages.append(message)
         return messages

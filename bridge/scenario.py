@@ -125,8 +125,28 @@ class RunConfig:
     time_limit: float = _key(1000.0, "the run stops here even if sigma has not reached duration (s) [ours]", gt=0.0)
 
 
-TABLES = {"actuators": ActuatorsConfig, "controller": ControllerConfig, "scaling": ScalingConfig, "run": RunConfig}
-SECTIONS = ("plant", "actuators", "controller", "trajectory", "scaling", "run")
+@dataclass(frozen=True)
+class ArduSubConfig:
+    """[ardusub]: the ardusub profile (a real ArduSub, or the bridge emulating one, in MANUAL mode)."""
+    capacity: tuple[float, ...] = _key((2500.0, 2500.0, 2500.0, 250.0, 500.0, 500.0), "thrust at full "
+                                       "demand per axis, X Y Z (N) K M N (N.m): the vehicle's, which the "
+                                       "controller inverts [ours]", gt=0.0, length=6)
+    gain: float = _key(0.5, "joystick gain JS_GAIN_DEFAULT: the emulated vehicle's, and what the controller "
+                       "assumes until the vehicle reports its own [ArduSub's default: half authority]", gt=0.0, le=1.0)
+    throttle_gain: float = _key(1.0, "JS_THR_GAIN [ArduSub's default]", gt=0.0)
+    pilot_timeout: float = _key(3.0, "FS_PILOT_TIMEOUT: no pilot input this long while armed disarms (s) "
+                                "[ArduSub's default]", gt=0.0)
+    command: str = _key("manual_control", "how the controller commands: manual_control (MANUAL_CONTROL x y z r "
+                        "s t) | rc_override (RC_CHANNELS_OVERRIDE) [ours]", choices=("manual_control", "rc_override"))
+    command_rate: float = _key(50.0, "pilot input sent at this rate at least (Hz; ArduSub wants >= 10) [ours]",
+                               ge=10.0)
+    state_rate: float = _key(50.0, "ATTITUDE_QUATERNION, LOCAL_POSITION_NED and ODOMETRY asked for at this "
+                             "rate (Hz) [ours]", gt=0.0)
+
+
+TABLES = {"actuators": ActuatorsConfig, "controller": ControllerConfig, "scaling": ScalingConfig, "run": RunConfig,
+          "ardusub": ArduSubConfig}
+SECTIONS = ("plant", "actuators", "controller", "trajectory", "scaling", "run", "ardusub")
 
 
 @dataclass(frozen=True)
@@ -139,6 +159,7 @@ class Scenario:
     trajectory: SpiralConfig | StationKeepingConfig
     scaling: ScalingConfig
     run: RunConfig
+    ardusub: ArduSubConfig
     raw: Mapping[str, Any] = field(repr=False, compare=False)  # the TOML tables, for `updated`
 
     @property

@@ -34,6 +34,7 @@ from .mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from .plant import PlantError, plant_from_scenario
 from .scenario import Scenario
 from .signing import Signing
+from .timing import spread, timing_record
 
 EXIT_OK, EXIT_ERROR, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 2, 3, 4, 5
 COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
@@ -47,6 +48,7 @@ DISARMED = "disarmed"  # the controller ended the run
 class Command:
     time_usec: int
     wrench: np.ndarray
+    received: float  # wall, monotonic
 
 
 @dataclass
@@ -71,7 +73,10 @@ class Stats:
 
 
 class Bridge:
-    """One run of a scenario's plant behind a MAVLink endpoint."""
+    """One run of a scenario's plant behind a MAVLink endpoint, sim profile. A profile subclass
+    (`ardusub_vehicle.ArduSubBridge`) changes what is said on the wire, not the run around it."""
+
+    profile = "sim"
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
                  timing: Timing | None = None, summary_path=None, signing: Signing | None = None):
@@ -112,7 +117,7 @@ class Bridge:
     def run(self) -> int:
         install_signal_handlers()
         self.log = RunLog(self.log_path, "bridge", background="idle",
-                          link={"url": self.url, "profile": "sim", "signing": "on" if self.signing else "off"})
+                          link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
@@ -146,11 +151,9 @@ class Bridge:
         return code
 
     def _serve(self) -> int:
-        if not self._wait_for_controller():
+        if not self._attach():
             self.outcome = "no controller"
             return EXIT_NO_CONTROLLER
-        self._event("info", f"controller {self.commander} attached; flying {self.scenario.name} "
-                            f"{'in real time x%g' % self.rate if self.realtime else 'in lockstep'}")
         limit_steps = math.floor(self.scenario.run.time_limit / self.dt + 1e-9) + 1
         wall_start = self._loop_start = time.monotonic()
         wrench = np.zeros(6)
@@ -159,7 +162,7 @@ class Bridge:
             if self.realtime:
                 deadline = wall_start + (self.k + 1) * self.dt / self.rate
                 self.stats.step_lateness_s.append(max(0.0, time.monotonic() - (deadline - self.dt / self.rate)))
-                command = self._command_realtime(deadline, wrench)
+                command = self._command_realtime(deadline, wrench, sent)
             else:
                 command = self._command_lockstep(sent)
             if command is DISARMED:
@@ -182,7 +185,8 @@ class Bridge:
                             self.sim_ns())
         self.k += 1
 
-    def _wait_for_controller(self) -> bool:
+    def _attach(self) -> bool:
+        """Sim profile: wait for the controller's first HEARTBEAT; it is the only commander."""
         deadline = time.monotonic() + self.timing.connect_timeout
         while time.monotonic() < deadline:
             for msg in self._messages(0.1):
@@ -191,6 +195,8 @@ class Bridge:
                     self.link.reply_to(msg.address)
                     self._heartbeat(force=True)
                     self._attached_wall = time.monotonic()
+                    self._event("info", f"controller {self.commander} attached; flying {self.scenario.name} "
+                                        f"{'in real time x%g' % self.rate if self.realtime else 'in lockstep'}")
                     return True
                 if msg.get_type() != "HEARTBEAT":
                     self._refuse("unexpected_message")
@@ -198,12 +204,18 @@ class Bridge:
         return False
 
     # -- one step's exchange -----------------------------------------------------------------------------
-    def _publish_state(self):
+    def _send_state(self) -> None:
+        """This step's state on the wire (sim profile: one ODOMETRY)."""
+        out = self.plant.outputs
+        self.link.send(wire.odometry(self.t_usec, out[0:3], out[3:7], out[7:13]))
+
+    def _publish_state(self) -> float:
+        """Send, then log, this step's state; returns when it was sent (wall, monotonic)."""
         out = self.plant.outputs
         pos, quat, nu = out[0:3], out[3:7], out[7:13]
         sim_ns = self.sim_ns()
         sent = time.monotonic()
-        self.link.send(wire.odometry(self.t_usec, pos, quat, nu))
+        self._send_state()
         if self._wrench_log is not None:  # the last step's, logged after the new state is out
             self.log.publish("/plant/wrench", *self._wrench_log)
             self._wrench_log = None
@@ -247,13 +259,12 @@ class Bridge:
             if now >= resend:
                 self.stats.retries += 1
                 retries += 1
-                out = self.plant.outputs
-                self.link.send(wire.odometry(self.t_usec, out[0:3], out[3:7], out[7:13]))
+                self._send_state()
                 interval = min(2 * interval, MAX_RESEND_INTERVAL)
                 resend = now + interval
             self._heartbeat()
 
-    def _command_realtime(self, deadline: float, held: np.ndarray):
+    def _command_realtime(self, deadline: float, held: np.ndarray, sent: float):
         """Until this step's wall deadline: the command for this step, else the newest late one,
         else the held wrench; zero (failsafe) while the controller is silent."""
         newest = None
@@ -270,6 +281,8 @@ class Bridge:
             self._release_failsafe()
             if newest.time_usec < self.t_usec:
                 self.stats.late_commands += 1
+            else:
+                self.stats.round_trip_s.append(newest.received - sent)
             self._applied_usec = newest.time_usec
             return newest.wrench
         silent = time.monotonic() - (self._last_command_wall or self._attached_wall)
@@ -327,7 +340,7 @@ class Bridge:
             except wire.WireError as e:
                 return self._refuse(e.reason)
             self._last_command_wall = time.monotonic()
-            return Command(msg.time_usec, wrench)
+            return Command(msg.time_usec, wrench, self._last_command_wall)
         if kind in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET"):
             self._reference(msg)
             return None
@@ -368,8 +381,11 @@ class Bridge:
     def _heartbeat(self, force: bool = False, active: bool = True) -> None:
         now = time.monotonic()
         if force or now >= self._next_heartbeat:
-            self.link.send(wire.heartbeat(self.link.mav, vehicle=True, active=active))
+            self.link.send(self._heartbeat_message(active))
             self._next_heartbeat = now + HEARTBEAT_PERIOD
+
+    def _heartbeat_message(self, active: bool):
+        return wire.heartbeat(self.link.mav, vehicle=True, active=active)
 
     def _event(self, level: str, text: str) -> None:
         """A warning or event: STATUSTEXT on the link (if open) and /log."""
@@ -400,21 +416,22 @@ class Bridge:
         self._publish_counters()
         self.log.text(self.sim_ns(), "info" if code == EXIT_OK else "error",
                       f"bridge ends: {self.outcome} (exit {code}) at t = {self.k * self.dt:.2f} s")
+        timing = self.timing_figures()
+        self.log.metadata("timing", timing_record(timing))
         if self.summary_path:
-            self.summary_path.write_text(json.dumps(self.summary(code), indent=2))
+            self.summary_path.write_text(json.dumps(self.summary(code, timing), indent=2))
 
-    def summary(self, code: int) -> dict:
-        rtt = np.array(self.stats.round_trip_s or [math.nan])
-        late = np.array(self.stats.step_lateness_s or [0.0])
+    def timing_figures(self) -> dict[str, dict[str, float]]:
+        """Latency and jitter of the run, ms: state -> command round trip, and how late steps started
+        (real time: the jitter of the pacing)."""
+        return {"round_trip_ms": spread(self.stats.round_trip_s), "step_lateness_ms": spread(self.stats.step_lateness_s)}
+
+    def summary(self, code: int, timing: dict) -> dict:
         return {
-            "process": "bridge", "pid": os.getpid(), "exit_code": code, "outcome": self.outcome,
-            "steps": self.k, "sim_time_s": self.k * self.dt, "mode": "realtime" if self.realtime else "lockstep",
+            "process": "bridge", "profile": self.profile, "pid": os.getpid(), "exit_code": code,
+            "outcome": self.outcome, "steps": self.k, "sim_time_s": self.k * self.dt,
+            "mode": "realtime" if self.realtime else "lockstep",
             "loop_wall_s": time.monotonic() - self._loop_start if self._loop_start else None,
             "rate": self.rate, "messages_sent": dict(self.link.sent), "messages_received": dict(self.link.received),
-            "counters": self.counters(),
-            "round_trip_ms": {"median": float(np.median(rtt) * 1e3), "p99": float(np.percentile(rtt, 99) * 1e3),
-                              "max": float(rtt.max() * 1e3)},
-            "step_lateness_ms": {"median": float(np.median(late) * 1e3), "p99": float(np.percentile(late, 99) * 1e3),
-                                 "max": float(late.max() * 1e3)},
-            "log_file": str(self.log_path),
+            "counters": self.counters(), **timing, "log_file": str(self.log_path),
         }

@@ -25,12 +25,13 @@ from bridge.link import Link, LinkError
 from bridge.mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
 from bridge.scenario import Scenario
 from bridge.signing import Signing
+from bridge.timing import spread, timing_record
 
 from .closed_loop import run_from_states
 from .node import Controller, ControllerInputError
 from .quaternion import Rquat
 
-EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE = 0, 2, 4
+EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE, EXIT_REFUSED = 0, 2, 4, 6
 HEARTBEAT_PERIOD = 1.0  # s wall
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
@@ -44,6 +45,11 @@ class Timing:
 
 
 class ControllerProcess:
+    """One run of the scenario's controller against a vehicle, sim profile. A profile subclass
+    (`ardusub_client.ArduSubControllerProcess`) changes what is said on the wire, not the loop."""
+
+    profile = "sim"
+
     def __init__(self, scenario: Scenario, url: str, log_path, *, timing: Timing | None = None, summary_path=None,
                  signing: Signing | None = None):
         self.scenario, self.url, self.signing = scenario, url, signing
@@ -61,6 +67,10 @@ class ControllerProcess:
         self._next_heartbeat = 0.0
         self._wall_start = None
         self._next_report_usec = 0
+        self.commanding = False  # true once the vehicle may be commanded: from then on, neutral on exit
+        self.last_command_wall = None
+        self.compute_s: list[float] = []
+        self.state_wall: list[float] = []
 
     def sim_ns(self) -> int:
         return self.t_usec * 1000
@@ -68,7 +78,7 @@ class ControllerProcess:
     def run(self) -> int:
         install_signal_handlers()
         self.log = RunLog(self.log_path, "controller", background="idle",
-                          link={"url": self.url, "profile": "sim", "signing": "on" if self.signing else "off"})
+                          link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
             self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
@@ -80,6 +90,8 @@ class ControllerProcess:
             except (KeyboardInterrupt, SystemExit) as stop:
                 self.outcome, code = "interrupted", interrupted_exit_code(stop)
             finally:
+                if self.commanding and self.outcome != "complete":
+                    self._send_neutral()  # whatever stopped us, the vehicle is left with nothing to do
                 self._finish(code)
                 self.link.close()
         except LinkError as e:
@@ -101,11 +113,15 @@ class ControllerProcess:
         if pending is None:
             self.outcome = "no vehicle"
             return EXIT_NO_VEHICLE
+        if not self._prepare():
+            self.outcome = "vehicle refused"
+            return EXIT_REFUSED
+        self.commanding = True
         self._draw_reference()
         self._wall_start = time.perf_counter()
         last_state = time.monotonic()
         while True:
-            for msg in pending or self.link.receive(min(0.5, self.timing.state_timeout)):
+            for msg in pending or self.link.receive(self._poll_interval()):
                 result = self._handle(msg)
                 if result == "state":
                     last_state = time.monotonic()
@@ -113,9 +129,20 @@ class ControllerProcess:
                     return result
             pending = None
             self._heartbeat()
+            self._keep_alive(time.monotonic() - last_state)
             if time.monotonic() - last_state > self.timing.state_timeout:
                 self._stop_on_silence()
                 return EXIT_OK
+
+    def _prepare(self) -> bool:
+        """What must be agreed with the vehicle before the first command (sim profile: nothing)."""
+        return True
+
+    def _poll_interval(self) -> float:
+        return min(0.5, self.timing.state_timeout)
+
+    def _keep_alive(self, state_age: float) -> None:
+        """Called between messages (sim profile: the lockstep needs nothing)."""
 
     def _wait_for_vehicle(self) -> list | None:
         """The messages that came after the vehicle's first HEARTBEAT, or None if none came."""
@@ -124,12 +151,16 @@ class ControllerProcess:
             self._heartbeat()
             messages = self.link.receive(0.1)
             for i, msg in enumerate(messages):
-                if msg.get_type() == "HEARTBEAT" and msg.type == mavlink.MAV_TYPE_SUBMARINE and self._trusted(msg):
+                if msg.get_type() == "HEARTBEAT" and self._is_vehicle(msg) and self._trusted(msg):
                     self.vehicle = (msg.get_srcSystem(), msg.get_srcComponent())
+                    self.link.reply_to(msg.address)  # (a listening link answers the vehicle from now on)
                     self._event("info", f"vehicle {self.vehicle} found on {self.url}; flying {self.scenario.name}")
                     return messages[i + 1:]
         self._event("error", f"no vehicle HEARTBEAT on {self.url} within {self.timing.connect_timeout} s")
         return None
+
+    def _is_vehicle(self, heartbeat) -> bool:
+        return heartbeat.type == mavlink.MAV_TYPE_SUBMARINE
 
     def _trusted(self, msg) -> bool:
         """With signing on, only a verified HEARTBEAT may end the run (unsigned ones are tolerated)."""
@@ -169,9 +200,24 @@ class ControllerProcess:
             t_usec, pos, quat, nu = wire.state_from_odometry(msg)
         except wire.WireError as e:
             return self._refuse(e.reason)
+        return self._timed(msg, self._state(t_usec, pos, quat, nu))
+
+    def _timed(self, msg, result):
+        """Record, for a state answered, how long the answer took and when the state came."""
+        if result == "state":
+            self.compute_s.append(time.monotonic() - msg.received)
+            self.state_wall.append(msg.received)
+        return result
+
+    def timing_figures(self) -> dict:
+        """Latency and jitter: state received -> command sent, and the interval between states."""
+        return {"compute_ms": spread(self.compute_s), "state_interval_ms": spread(np.diff(self.state_wall))}
+
+    def _state(self, t_usec: int, pos, quat, nu):
+        """A state measured at vehicle time t_usec: the law's answer, sent ("state"), or a refusal."""
         if self._last_usec is not None and t_usec <= self._last_usec:
             if t_usec == self._last_usec and self._last_command is not None:
-                self.link.send(self._last_command)  # a re-sent state: our answer was lost
+                self._send(self._last_command)  # a re-sent state: our answer was lost
                 return "state"
             return self._refuse("stale_time")
         if self._last_usec is not None and t_usec > self._last_usec + wire.usec(wire.MAX_TIME_JUMP_S):
@@ -186,16 +232,28 @@ class ControllerProcess:
         if self.controller.finished:
             self._log_state(self.controller.state)
             return self._disarm()
-        self._last_command = wire.actuator_controls(t_usec, wrench, self.full_scale)
-        self.link.send(self._last_command)
+        self._last_command = self._command(t_usec, wrench)
+        self._send(self._last_command)
         self._log_state(self.controller.state)  # after the answer: off the lockstep's critical path
+        self._report_reference(t_usec)
+        return "state"
+
+    def _command(self, t_usec: int, wrench):
+        """The message that asks the vehicle for `wrench` (sim profile: HIL_ACTUATOR_CONTROLS)."""
+        return wire.actuator_controls(t_usec, wrench, self.full_scale)
+
+    def _send(self, command) -> None:
+        self.link.send(command)
+        self.last_command_wall = time.monotonic()
+
+    def _report_reference(self, t_usec: int) -> None:
+        """Sim profile: the reference at 10 Hz, for the vehicle's log (a real autopilot is spared it)."""
         if t_usec >= self._next_report_usec:
             s = self.controller.state
             for report in wire.reference_report(t_usec, s.pos_desired, Rquat(s.quat_desired) @ s.nu_desired[:3],
                                                 s.quat_desired, s.nu_desired[3:]):
                 self.link.send(report)
             self._next_report_usec = t_usec + wire.usec(wire.TARGET_PERIOD_S)
-        return "state"
 
     def _disarm(self) -> int:
         """The reference is flown: disarm the vehicle, which ends the run; stay until its ACK and its
@@ -223,8 +281,12 @@ class ControllerProcess:
         self.outcome = "vehicle silent"
         self._event("warning", f"no state from the vehicle for {self.timing.state_timeout:g} s: "
                                "neutral command sent, stopping")
+        self._send_neutral()
+
+    def _send_neutral(self) -> None:
+        """Sim profile: a disarmed HIL_ACTUATOR_CONTROLS, which the bridge applies as zero wrench."""
         neutral = wire.actuator_controls(self.t_usec, np.zeros(6), self.full_scale)
-        neutral.mode = 0  # disarmed: zero wrench
+        neutral.mode = 0
         self.link.send(neutral)
 
     def _refuse(self, reason: str):
@@ -264,11 +326,14 @@ class ControllerProcess:
         self.log.publish("/counters", counters, self.sim_ns())
         self.log.text(self.sim_ns(), "info" if code == EXIT_OK else "error",
                       f"controller ends: {self.outcome} (exit {code})")
+        timing = self.timing_figures()
+        self.log.metadata("timing", timing_record(timing))
         if not self.summary_path:
             return
-        summary = {"process": "controller", "pid": os.getpid(), "exit_code": code, "outcome": self.outcome,
-                   "messages_sent": dict(self.link.sent), "messages_received": dict(self.link.received),
-                   "counters": counters, "log_file": str(self.log_path)}
+        summary = {"process": "controller", "profile": self.profile, "pid": os.getpid(), "exit_code": code,
+                   "outcome": self.outcome, "messages_sent": dict(self.link.sent),
+                   "messages_received": dict(self.link.received), "counters": counters, **timing,
+                   "log_file": str(self.log_path)}
         if self.states:
             wall = time.perf_counter() - self._wall_start
             summary["tracking"] = run_from_states(self.scenario, self.states, wall).summary()
@@ -276,8 +341,10 @@ class ControllerProcess:
 
 
 def serve(scenario: Scenario, url: str, log_path, *, summary_path=None, state_timeout: float = 10.0,
-          connect_timeout: float = 30.0, signing: Signing | None = None) -> int:
+          connect_timeout: float = 30.0, signing: Signing | None = None, profile: str = "sim") -> int:
     """The `uuv controller` process (entry point `uuv.controller:process`); returns its exit code."""
     timing = Timing(connect_timeout=connect_timeout, state_timeout=state_timeout)
-    return ControllerProcess(scenario, url, log_path, timing=timing, summary_path=summary_path,
-                             signing=signing).run()
+    process = ControllerProcess
+    if profile == "ardusub":
+        from .ardusub_client import ArduSubControllerProcess as process
+    return process(scenario, url, log_path, timing=timing, summary_path=summary_path, signing=signing).run()
