@@ -44,7 +44,7 @@ class ArduSubBridge(Bridge):
         self.params = {"SYSID_THISMAV": float(wire.VEHICLE_SYSTEM), "SYSID_MYGCS": float(wire.CONTROLLER_SYSTEM),
                        "JS_GAIN_DEFAULT": config.gain, "JS_GAIN_MAX": 1.0, "JS_GAIN_MIN": 0.25,
                        "JS_THR_GAIN": config.throttle_gain, "FS_PILOT_TIMEOUT": config.pilot_timeout,
-                       "FS_PILOT_INPUT": 2.0, "FRAME_CONFIG": 1.0}  # 2 = disarm; frame 1 = vectored 6-DOF
+                       "FS_PILOT_INPUT": 2.0, "FRAME_CONFIG": 2.0}  # 2 = disarm; frame 2 = vectored 6-DOF
         self.capacity = config.capacity
         self.armed, self.flown, self.mode = False, False, ardusub.MANUAL_MODE
         self.channels = [ardusub.PWM_NEUTRAL] * 6

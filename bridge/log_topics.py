@@ -86,7 +86,7 @@ CONTROLLER_STATE = _project("/controller/state", "uuv.ControllerState", "Control
     "omega_d": _vector(3, "desired angular velocity, rad/s; p, q, r (desired body frame)"),
     "nu_r": _vector(6, "reference velocity nu_r, m/s and rad/s; u, v, w, p, q, r"),
     "pos_err": _vector(3, "position error p - p_d, m; N, E, D"),
-    "quat_err": _vector(4, "attitude error q_d* x q; w, x, y, z"),
+    "quat_err": _vector(4, "additive attitude error q - q_d (the law's xi-tilde, CONTROL.md 4); w, x, y, z"),
     "s": _vector(6, "sliding variable s = nu - nu_r; u, v, w, p, q, r"),
     "a_hat": _vector(18, "parameter estimate [m1..m6 | dl1..dl6 | dq1..dq6]; null for the known law", True),
     "P_norm": _number("Frobenius norm of the BGF gain P; null unless BGF"),

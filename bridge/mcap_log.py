@@ -275,9 +275,10 @@ class RunLog:
         """A metadata record (string keys and values)."""
         self._put(self._write_metadata_item, 0, (name, dict(data)))
 
-    def scenario(self, name: str, toml_text: str) -> None:
-        """The `scenario` record: the scenario's name and its full TOML text."""
-        self.metadata("scenario", {"name": name, "toml": toml_text})
+    def scenario(self, name: str, toml_text: str, **overrides: str) -> None:
+        """The `scenario` record: the scenario's name, its full TOML text and what the command line
+        changed in it (e.g. run.duration)."""
+        self.metadata("scenario", {"name": name, "toml": toml_text, **overrides})
 
     def fmu(self, guid: str, **extra: str) -> None:
         """The `fmu` record: the plant FMU's GUID (and e.g. its path)."""

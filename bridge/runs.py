@@ -111,16 +111,17 @@ class LoggedRun:
 
     @cached_property
     def scenario(self) -> Scenario | None:
-        """The scenario the run flew, rebuilt from the TOML text in the logs (None if no file kept it).
-        A `--duration` given to `uuv run` is not part of that text; the logged times show it."""
+        """The scenario the run flew, rebuilt from the TOML text in the logs with what the command line
+        changed in it (`--duration`, recorded beside the text); None if no file kept it."""
         record = self.metadata("scenario")
         if record is None:
             return None
         with tempfile.TemporaryDirectory(prefix="uuv-scenario-") as folder:
             path = Path(folder) / f"{record['name']}.toml"  # a Scenario is named by its file
             path.write_text(record["toml"])
+            overrides = {key: float(value) for key, value in record.items() if key == "run.duration"}
             try:
-                return load_scenario(path)
+                return load_scenario(path, overrides)
             except ScenarioError as e:
                 raise RunLoadError(f"{self.path}: its logged scenario {record['name']!r} does not load: {e}") from None
 

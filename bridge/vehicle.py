@@ -120,7 +120,8 @@ class Bridge:
                           link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
-            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
+            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text(),
+                              **{"run.duration": repr(self.scenario.run.duration)})
             self.link = Link(self.url, system=wire.VEHICLE_SYSTEM, component=wire.VEHICLE_COMPONENT,
                              on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
             if exposure := exposure_warning(self.link, self.signing):

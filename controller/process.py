@@ -81,7 +81,8 @@ class ControllerProcess:
                           link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         code = EXIT_ERROR
         try:
-            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text())
+            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text(),
+                              **{"run.duration": repr(self.scenario.run.duration)})
             self.link = Link(self.url, system=wire.CONTROLLER_SYSTEM, component=wire.CONTROLLER_COMPONENT,
                              on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
             print(f"{wire.CONNECTED} {self.link.local_url}", flush=True)
