@@ -23,20 +23,19 @@ import time
 import traceback
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from . import wire
-from .link import Link, LinkError, exposure_warning
-from .mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
+from .link import LinkError, exposure_warning
+from .linked_process import LinkedProcess
 from .plant import PlantError, plant_from_scenario
 from .scenario import Scenario
 from .signing import Signing
 from .timing import spread, timing_record
 
-EXIT_OK, EXIT_ERROR, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 2, 3, 4, 5
+EXIT_OK, EXIT_FAILSAFE, EXIT_NO_CONTROLLER, EXIT_TIME_LIMIT = 0, 3, 4, 5
 COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
 SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) every 5 simulated s
 HEARTBEAT_PERIOD = 1.0  # s wall
@@ -72,25 +71,25 @@ class Stats:
     step_lateness_s: list = field(default_factory=list)  # real time: how late each step started
 
 
-class Bridge:
+class Bridge(LinkedProcess):
     """One run of a scenario's plant behind a MAVLink endpoint, sim profile. A profile subclass
     (`ardusub_vehicle.ArduSubBridge`) changes what is said on the wire, not the run around it."""
 
-    profile = "sim"
+    name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, wire.LISTENING
+    user_errors = (PlantError, LinkError)
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
                  timing: Timing | None = None, summary_path=None, signing: Signing | None = None):
         if not rate > 0:
             raise ValueError(f"rate must be > 0, got {rate}")
-        self.scenario, self.url, self.realtime, self.rate, self.signing = scenario, url, realtime, rate, signing
+        super().__init__(scenario, url, log_path, summary_path=summary_path, signing=signing)
+        self.realtime, self.rate = realtime, rate
         self.timing = timing or Timing()
-        self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
         self.dt = scenario.run.dt
         self.full_scale = np.array(scenario.full_scale)
         self.stats = Stats()
         self.k = 0
         self.commander = None  # (sysid, compid) of the controller, fixed by its first HEARTBEAT
-        self.outcome = "running"
         self.current = [scenario.plant.value(f"current_{c}") for c in "NED"]
         self._next_heartbeat = 0.0
         self._next_counters_ns = 0
@@ -114,42 +113,15 @@ class Bridge:
         return self.t_usec * 1000
 
     # -- the run -------------------------------------------------------------------------------------
-    def run(self) -> int:
-        install_signal_handlers()
-        self.log = RunLog(self.log_path, "bridge", background="idle",
-                          link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
-        code = EXIT_ERROR
-        try:
-            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text(),
-                              **{"run.duration": repr(self.scenario.run.duration)})
-            self.link = Link(self.url, system=wire.VEHICLE_SYSTEM, component=wire.VEHICLE_COMPONENT,
-                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
-            if exposure := exposure_warning(self.link, self.signing):
-                print(f"uuv bridge: warning: {exposure}", file=sys.stderr)
-                self.log.text(0, "warning", exposure)
-            print(f"{wire.LISTENING} {self.link.local_url}", flush=True)
-            try:
-                with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
-                    self.log.fmu(self.plant.guid, path=str(self.plant.fmu_files.fmu))
-                    code = self._serve()
-            except (KeyboardInterrupt, SystemExit) as stop:
-                self.outcome, code = "interrupted", interrupted_exit_code(stop)
-            finally:
-                self._finish(code)
-                self.link.close()
-        except (KeyboardInterrupt, SystemExit) as stop:
-            self.outcome, code = "interrupted", interrupted_exit_code(stop)
-        except (PlantError, LinkError) as e:
-            self.log.text(self.sim_ns(), "error", str(e))
-            print(f"uuv bridge: error: {e}", file=sys.stderr)
-            self.outcome, code = f"error: {e}", EXIT_ERROR
-        except Exception as e:  # a bug: say where in the log and on stderr, then stop cleanly
-            self.outcome, code = f"internal error: {e!r}", EXIT_ERROR
-            self.log.text(self.sim_ns(), "fatal", traceback.format_exc())
-            traceback.print_exc()
-        finally:
-            self.log.close()
-        return code
+    def _opened(self) -> None:
+        if exposure := exposure_warning(self.link, self.signing):
+            print(f"uuv bridge: warning: {exposure}", file=sys.stderr)
+            self.log.text(0, "warning", exposure)
+
+    def _main(self) -> int:
+        with plant_from_scenario(self.scenario, instance_name="bridge") as self.plant:
+            self.log.fmu(self.plant.guid, path=str(self.plant.fmu_files.fmu))
+            return self._serve()
 
     def _serve(self) -> int:
         if not self._attach():

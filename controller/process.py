@@ -11,18 +11,15 @@ ends the run; a vehicle silent for `state_timeout` gets a neutral command and th
 
 import json
 import os
-import sys
 import time
 import traceback
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge import wire
-from bridge.link import Link, LinkError
-from bridge.mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
+from bridge.linked_process import LinkedProcess
 from bridge.scenario import Scenario
 from bridge.signing import Signing
 from bridge.timing import spread, timing_record
@@ -31,7 +28,7 @@ from .closed_loop import run_from_states
 from .node import Controller, ControllerInputError
 from .quaternion import Rquat
 
-EXIT_OK, EXIT_ERROR, EXIT_NO_VEHICLE, EXIT_REFUSED = 0, 2, 4, 6
+EXIT_OK, EXIT_NO_VEHICLE, EXIT_REFUSED = 0, 4, 6
 HEARTBEAT_PERIOD = 1.0  # s wall
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
@@ -44,24 +41,23 @@ class Timing:
     ack_timeout: float = 2.0  # waiting for the ACK of the final disarm
 
 
-class ControllerProcess:
+class ControllerProcess(LinkedProcess):
     """One run of the scenario's controller against a vehicle, sim profile. A profile subclass
     (`ardusub_client.ArduSubControllerProcess`) changes what is said on the wire, not the loop."""
 
-    profile = "sim"
+    name, system, component = "controller", wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT
+    announcement = wire.CONNECTED
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, timing: Timing | None = None, summary_path=None,
                  signing: Signing | None = None):
-        self.scenario, self.url, self.signing = scenario, url, signing
+        super().__init__(scenario, url, log_path, summary_path=summary_path, signing=signing)
         self.timing = timing or Timing()
-        self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
         self.controller = Controller(scenario)
         self.full_scale = np.array(scenario.full_scale)
         self.vehicle = None  # (sysid, compid) of the vehicle's first HEARTBEAT
         self.t_usec = 0
         self.states = []
         self.rejected: dict[str, int] = {}
-        self.outcome = "running"
         self._last_usec = None
         self._last_command = None
         self._next_heartbeat = 0.0
@@ -75,39 +71,8 @@ class ControllerProcess:
     def sim_ns(self) -> int:
         return self.t_usec * 1000
 
-    def run(self) -> int:
-        install_signal_handlers()
-        self.log = RunLog(self.log_path, "controller", background="idle",
-                          link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
-        code = EXIT_ERROR
-        try:
-            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text(),
-                              **{"run.duration": repr(self.scenario.run.duration)})
-            self.link = Link(self.url, system=wire.CONTROLLER_SYSTEM, component=wire.CONTROLLER_COMPONENT,
-                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
-            print(f"{wire.CONNECTED} {self.link.local_url}", flush=True)
-            try:
-                code = self._fly()
-            except (KeyboardInterrupt, SystemExit) as stop:
-                self.outcome, code = "interrupted", interrupted_exit_code(stop)
-            finally:
-                if self.commanding and self.outcome != "complete":
-                    self._send_neutral()  # whatever stopped us, the vehicle is left with nothing to do
-                self._finish(code)
-                self.link.close()
-        except LinkError as e:
-            self.log.text(self.sim_ns(), "error", str(e))
-            print(f"uuv controller: error: {e}", file=sys.stderr)
-            self.outcome, code = f"error: {e}", EXIT_ERROR
-        except (KeyboardInterrupt, SystemExit) as stop:
-            self.outcome, code = "interrupted", interrupted_exit_code(stop)
-        except Exception as e:  # a bug: say where in the log and on stderr, then stop cleanly
-            self.outcome, code = f"internal error: {e!r}", EXIT_ERROR
-            self.log.text(self.sim_ns(), "fatal", traceback.format_exc())
-            traceback.print_exc()
-        finally:
-            self.log.close()
-        return code
+    def _main(self) -> int:
+        return self._fly()
 
     def _fly(self) -> int:
         pending = self._wait_for_vehicle()
@@ -321,6 +286,8 @@ class ControllerProcess:
         self.log.text(self.sim_ns(), level, text)
 
     def _finish(self, code: int) -> None:
+        if self.commanding and self.outcome != "complete":
+            self._send_neutral()  # whatever stopped us, the vehicle is left with nothing to do
         counters = {"sequence_gaps": self.link.sequence_gaps,
                     **{f"rejected_frame_{k}": v for k, v in self.link.rejected.items()},
                     **{f"rejected_{k}": v for k, v in self.rejected.items()}}

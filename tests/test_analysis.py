@@ -104,7 +104,10 @@ def test_the_metrics_from_the_logs_equal_the_runs_summary(runs):
         metrics = tracking(load_run(folder))
         assert set(metrics) == set(summary) - {"wall_s"}
         for key, value in metrics.items():
-            assert value == pytest.approx(summary[key], rel=1e-12, abs=1e-12), key
+            if isinstance(value, str):  # scenario, law
+                assert value == summary[key], key
+            else:
+                assert value == pytest.approx(summary[key], rel=1e-12, abs=1e-12), key
 
 
 def test_a_report_of_a_real_run_draws_every_figure_and_tabulates_the_raw_metrics(runs, scaled, tmp_path):

@@ -85,7 +85,8 @@ def test_the_summary_has_the_simulate_keys_and_the_message_counts(run):
     steps = round(DURATION / 0.01)
     retries = summary["counters"]["bridge"]["retries"]  # a state re-sent after a slow answer
     assert summary["messages_sent"]["bridge"]["ODOMETRY"] == steps + 1 + retries
-    assert summary["messages_sent"]["controller"]["HIL_ACTUATOR_CONTROLS"] == steps
+    duplicates = summary["counters"]["bridge"]["duplicate_commands"]  # the answers to those re-sent states
+    assert summary["messages_sent"]["controller"]["HIL_ACTUATOR_CONTROLS"] == steps + duplicates
     assert summary["real_time_factor"] > 1
 
 

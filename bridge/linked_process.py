@@ -1,0 +1,78 @@
+"""One side of a run: a MAVLink endpoint, an MCAP log, and a clean end whatever happens.
+
+The bridge and the controller process share this lifetime: open the log (the scenario recorded in
+it), open the link, announce where it talks from (`uuv run` and the tests wait for that line), do
+the work, and on every way out -- done, a user error, SIGINT/SIGTERM, a bug -- finish the summary,
+close the link and finalise the log. A subclass says who it is and does the work in `_main`.
+"""
+
+import sys
+import traceback
+from pathlib import Path
+
+from .link import Link, LinkError
+from .mcap_log import RunLog, install_signal_handlers, interrupted_exit_code
+from .scenario import Scenario
+from .signing import Signing
+
+EXIT_ERROR = 2
+
+
+class LinkedProcess:
+    name: str  # "bridge" | "controller": the log's process, the messages' prefix
+    system: int
+    component: int
+    announcement: str  # printed with the link's local URL once it is open
+    profile = "sim"
+    user_errors: tuple[type[Exception], ...] = (LinkError,)  # reported in one line, without a traceback
+
+    def __init__(self, scenario: Scenario, url: str, log_path, *, summary_path=None, signing: Signing | None = None):
+        self.scenario, self.url, self.signing = scenario, url, signing
+        self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
+        self.outcome = "running"
+
+    def sim_ns(self) -> int:
+        raise NotImplementedError
+
+    def _main(self) -> int:
+        """The work, with `self.log` and `self.link` open; returns the exit code."""
+        raise NotImplementedError
+
+    def _finish(self, code: int) -> None:
+        """The last words: counters, the summary (the link is still open)."""
+
+    def _opened(self) -> None:
+        """Just after the link opened, before the announcement."""
+
+    def run(self) -> int:
+        install_signal_handlers()
+        self.log = RunLog(self.log_path, self.name, background="idle",
+                          link={"url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
+        code = EXIT_ERROR
+        try:
+            self.log.scenario(self.scenario.name, Path(self.scenario.source).read_text(),
+                              **{"run.duration": repr(self.scenario.run.duration)})
+            self.link = Link(self.url, system=self.system, component=self.component,
+                             on_frame=self.log.frame_hook(self.sim_ns), on_idle=self.log.work, signing=self.signing)
+            self._opened()
+            print(f"{self.announcement} {self.link.local_url}", flush=True)
+            try:
+                code = self._main()
+            except (KeyboardInterrupt, SystemExit) as stop:
+                self.outcome, code = "interrupted", interrupted_exit_code(stop)
+            finally:
+                self._finish(code)
+                self.link.close()
+        except (KeyboardInterrupt, SystemExit) as stop:
+            self.outcome, code = "interrupted", interrupted_exit_code(stop)
+        except self.user_errors as e:
+            self.log.text(self.sim_ns(), "error", str(e))
+            print(f"uuv {self.name}: error: {e}", file=sys.stderr)
+            self.outcome, code = f"error: {e}", EXIT_ERROR
+        except Exception as e:  # a bug: say where in the log and on stderr, then stop cleanly
+            self.outcome, code = f"internal error: {e!r}", EXIT_ERROR
+            self.log.text(self.sim_ns(), "fatal", traceback.format_exc())
+            traceback.print_exc()
+        finally:
+            self.log.close()
+        return code
