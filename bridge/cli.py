@@ -149,9 +149,13 @@ def _bench_controller(args) -> int:
 
 
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="uuv", description=__doc__.splitlines()[0] + "\n\nCo-simulation of an "
-                                "astable underwater vehicle: plant FMU, adaptive controller, MAVLink, MCAP logs.",
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="uuv",
+        description="uuv-cosim: co-simulation of an astable underwater vehicle. The plant is an FMI 2.0 FMU, "
+        "the adaptive controller (TEB or BGF composite adaptation, online trajectory scaling) runs in its own "
+        "process and talks MAVLink to the plant's bridge or to a real ArduSub, and every exchange is logged to "
+        "MCAP. Start with `uuv run` (the paper's BGF spiral over MAVLink), then `uuv report` on its logs.",
+        epilog="`uuv COMMAND --help` explains each command.")
     commands = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
     fmu = commands.add_parser("fmu", help="the plant FMU").add_subparsers(dest="fmu_command", metavar="ACTION",
@@ -219,11 +223,13 @@ def parser() -> argparse.ArgumentParser:
     run.set_defaults(run=_run)
 
     bridge = commands.add_parser(
-        "bridge", help="serve the plant FMU as a MAVLink vehicle (sim profile) for one run",
-        description="Load the plant FMU of SCENARIO and serve it as a MAVLink vehicle: HEARTBEAT (submarine), "
-        "ODOMETRY with time_usec = simulation time, and HIL_ACTUATOR_CONTROLS in. Lockstep: step k waits for "
-        "the command stamped with step k's time. The run ends when the controller disarms the vehicle. "
-        "Exit codes: 0 complete, 2 error, 3 failsafe (controller silent), 4 no controller, 5 time limit.")
+        "bridge", help="serve the plant FMU as a MAVLink vehicle for one run",
+        description="Load the plant FMU of SCENARIO and serve it as a MAVLink vehicle. Sim profile: HEARTBEAT "
+        "(submarine), ODOMETRY with time_usec = simulation time, HIL_ACTUATOR_CONTROLS in; in lockstep step k "
+        "waits for the command stamped with step k's time. Ardusub profile: an ArduSub-like vehicle in real "
+        "time (MANUAL_CONTROL or RC override in MANUAL mode, arm/mode/stream commands, the pilot-input "
+        "failsafe). The run ends when the controller disarms the vehicle. Exit codes: 0 complete, 2 error, "
+        "3 failsafe, 4 no controller, 5 time limit; 130/143 on SIGINT/SIGTERM.")
     _add_process_arguments(bridge, wire.DEFAULT_BRIDGE_URL, "bridge.mcap")
     bridge.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
                         help="no valid command for S seconds: failsafe (zero wrench) (default: %(default)s)")
@@ -236,10 +242,13 @@ def parser() -> argparse.ArgumentParser:
 
     controller = commands.add_parser(
         "controller", help="run the adaptive controller against a MAVLink vehicle",
-        description="Connect to a vehicle with any pymavlink connection string (udpout:HOST:PORT, tcp:HOST:PORT, "
-        "a serial device), wait for its HEARTBEAT, and answer each ODOMETRY with HIL_ACTUATOR_CONTROLS "
-        "computed by SCENARIO's law and trajectory scaler. Its clock is the vehicle's time. When the reference "
-        "is flown it disarms the vehicle; if the vehicle falls silent it sends a neutral command and stops.")
+        description="Connect to a vehicle with any pymavlink connection string (udpout:HOST:PORT, udpin:HOST:PORT, "
+        "tcp:HOST:PORT, a serial device), wait for its HEARTBEAT, and answer each state with the wrench of "
+        "SCENARIO's law and trajectory scaler: HIL_ACTUATOR_CONTROLS (sim profile) or, for a real or emulated "
+        "ArduSub, MANUAL_CONTROL / RC override after reading its gains, selecting MANUAL and arming (ardusub "
+        "profile; see docs/HIL.md). Its clock is the vehicle's time. When the reference is flown it disarms the "
+        "vehicle; if the vehicle falls silent, or on any error or signal, it leaves it neutral. Exit codes: "
+        "0 done, 2 error, 4 no vehicle, 6 the vehicle refused (mode or arm); 130/143 on SIGINT/SIGTERM.")
     _add_process_arguments(controller, wire.DEFAULT_CONTROLLER_URL, "controller.mcap")
     controller.add_argument("--state-timeout", type=float, default=10.0, metavar="S",
                             help="no state for S seconds: neutral command and stop (default: %(default)s)")
