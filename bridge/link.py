@@ -289,10 +289,6 @@ class Link:
         if self.on_frame:
             self.on_frame("in", bytes(message.get_msgbuf()), message)
 
-    def reject(self, reason: str) -> None:
-        """A valid frame whose content the owner refuses (wrong type, target, value, time)."""
-        self.rejected[reason] += 1
-
     def close(self) -> None:
         self.transport.close()
 

@@ -8,6 +8,7 @@ close the link and finalise the log. A subclass says who it is and does the work
 
 import sys
 import traceback
+from collections import Counter
 from pathlib import Path
 
 from .link import Link, LinkError
@@ -30,6 +31,41 @@ class LinkedProcess:
         self.scenario, self.url, self.signing = scenario, url, signing
         self.log_path, self.summary_path = Path(log_path), summary_path and Path(summary_path)
         self.outcome = "running"
+        self.rejected: Counter[str] = Counter()  # messages that parsed but broke the contract, by reason
+
+    # -- what arrives ------------------------------------------------------------------------------------
+    def _dispatch(self, msg):
+        """What one received message means to this process (a result its loop understands, or None)."""
+        raise NotImplementedError
+
+    def _handle(self, msg):
+        """`_dispatch`, except that nothing a peer sends can raise out of the loop: a handler error is
+        counted and logged."""
+        try:
+            return self._dispatch(msg)
+        except Exception:
+            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
+            return self._refuse("handler_error")
+
+    def _refuse(self, reason: str):
+        self.rejected[reason] += 1
+        return None
+
+    def _trusted(self, msg) -> bool:
+        """With signing on, only a verified signature makes a HEARTBEAT count: unsigned ones may be let
+        through (routers, radios), but they never attach, detach or end a run."""
+        return self.link.signing is None or msg.signed
+
+    def _event(self, level: str, text: str) -> None:
+        self.log.text(self.sim_ns(), level, text)
+
+    def counters(self) -> dict[str, int]:
+        """Sequence gaps and every refusal by reason: frames (the link's), then contents (ours)."""
+        return {"sequence_gaps": self.link.sequence_gaps,
+                **{f"rejected_frame_{k}": v for k, v in self.link.rejected.items()},
+                **{f"rejected_{k}": v for k, v in self.rejected.items()}}
+
+    # -- the lifetime --------------------------------------------------------------------------------------
 
     def sim_ns(self) -> int:
         raise NotImplementedError

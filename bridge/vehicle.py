@@ -20,8 +20,6 @@ import math
 import os
 import sys
 import time
-import traceback
-from collections import Counter
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,7 +64,6 @@ class Stats:
     duplicate_commands: int = 0
     failsafes: int = 0
     late_commands: int = 0
-    rejected: Counter = field(default_factory=Counter)  # contract-level, by reason
     round_trip_s: list = field(default_factory=list)  # state sent -> its command received
     step_lateness_s: list = field(default_factory=list)  # real time: how late each step started
 
@@ -283,20 +280,6 @@ class Bridge(LinkedProcess):
         while self._inbox:
             yield self._inbox.popleft()
 
-    def _trusted(self, msg) -> bool:
-        """With signing on, only a verified signature makes a HEARTBEAT count (unsigned ones may be let
-        through, for routers and radios, but they never move the link or the run)."""
-        return self.link.signing is None or msg.signed
-
-    def _handle(self, msg):
-        """A received message: a valid `Command` (any step), DISARMED, or None (refused or no command).
-        Nothing a peer sends can raise out of the loop: a handler error is counted and logged."""
-        try:
-            return self._dispatch(msg)
-        except Exception:
-            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
-            return self._refuse("handler_error")
-
     def _dispatch(self, msg):
         kind, source = msg.get_type(), (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "HEARTBEAT":
@@ -346,10 +329,6 @@ class Bridge(LinkedProcess):
             self.log.scene(sim_ns, list(self._path))
             self._next_scene_ns = sim_ns + SCENE_PERIOD_NS
 
-    def _refuse(self, reason: str):
-        self.stats.rejected[reason] += 1
-        return None
-
     # -- reporting --------------------------------------------------------------------------------------
     def _heartbeat(self, force: bool = False, active: bool = True) -> None:
         now = time.monotonic()
@@ -361,20 +340,17 @@ class Bridge(LinkedProcess):
         return wire.heartbeat(self.link.mav, vehicle=True, active=active)
 
     def _event(self, level: str, text: str) -> None:
-        """A warning or event: STATUSTEXT on the link (if open) and /log."""
-        self.log.text(self.sim_ns(), level, text)
+        """A warning or event: /log, and STATUSTEXT on the link (once a controller listens)."""
+        super()._event(level, text)
         if getattr(self, "link", None) is not None and self.commander is not None:
             severity = {"info": mavlink.MAV_SEVERITY_INFO, "warning": mavlink.MAV_SEVERITY_WARNING}.get(
                 level, mavlink.MAV_SEVERITY_ERROR)
             self.link.send(wire.statustext(text, severity))
 
     def counters(self) -> dict[str, int]:
-        link = self.link
         return {"retries": self.stats.retries, "max_retries_per_step": self.stats.max_retries_per_step,
                 "duplicate_commands": self.stats.duplicate_commands, "failsafes": self.stats.failsafes,
-                "late_commands": self.stats.late_commands, "sequence_gaps": link.sequence_gaps,
-                **{f"rejected_frame_{k}": v for k, v in link.rejected.items()},
-                **{f"rejected_{k}": v for k, v in self.stats.rejected.items()}}
+                "late_commands": self.stats.late_commands, **super().counters()}
 
     def _publish_counters(self) -> None:
         self.log.publish("/counters", self.counters(), self.sim_ns())

@@ -12,7 +12,6 @@ ends the run; a vehicle silent for `state_timeout` gets a neutral command and th
 import json
 import os
 import time
-import traceback
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,7 +56,6 @@ class ControllerProcess(LinkedProcess):
         self.vehicle = None  # (sysid, compid) of the vehicle's first HEARTBEAT
         self.t_usec = 0
         self.states = []
-        self.rejected: dict[str, int] = {}
         self._last_usec = None
         self._last_command = None
         self._next_heartbeat = 0.0
@@ -127,19 +125,6 @@ class ControllerProcess(LinkedProcess):
 
     def _is_vehicle(self, heartbeat) -> bool:
         return heartbeat.type == mavlink.MAV_TYPE_SUBMARINE
-
-    def _trusted(self, msg) -> bool:
-        """With signing on, only a verified HEARTBEAT may end the run (unsigned ones are tolerated)."""
-        return self.link.signing is None or msg.signed
-
-    def _handle(self, msg):
-        """"state" for a fresh ODOMETRY answered, an exit code when the run is over, else None.
-        Nothing a peer sends can raise out of the loop: a handler error is counted and logged."""
-        try:
-            return self._dispatch(msg)
-        except Exception:
-            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
-            return self._refuse("handler_error")
 
     def _dispatch(self, msg):
         kind = msg.get_type()
@@ -255,10 +240,6 @@ class ControllerProcess(LinkedProcess):
         neutral.mode = 0
         self.link.send(neutral)
 
-    def _refuse(self, reason: str):
-        self.rejected[reason] = self.rejected.get(reason, 0) + 1
-        return None
-
     # -- logging -----------------------------------------------------------------------------------------
     def _draw_reference(self) -> None:
         trajectory, end = self.controller.trajectory, self.scenario.run.duration
@@ -282,15 +263,10 @@ class ControllerProcess(LinkedProcess):
             self.link.send(wire.heartbeat(self.link.mav, vehicle=False))
             self._next_heartbeat = now + HEARTBEAT_PERIOD
 
-    def _event(self, level: str, text: str) -> None:
-        self.log.text(self.sim_ns(), level, text)
-
     def _finish(self, code: int) -> None:
         if self.commanding and self.outcome != "complete":
             self._send_neutral()  # whatever stopped us, the vehicle is left with nothing to do
-        counters = {"sequence_gaps": self.link.sequence_gaps,
-                    **{f"rejected_frame_{k}": v for k, v in self.link.rejected.items()},
-                    **{f"rejected_{k}": v for k, v in self.rejected.items()}}
+        counters = self.counters()
         self.log.publish("/counters", counters, self.sim_ns())
         self.log.text(self.sim_ns(), "info" if code == EXIT_OK else "error",
                       f"controller ends: {self.outcome} (exit {code})")
