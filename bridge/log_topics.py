@@ -15,6 +15,9 @@ from . import foxglove
 from .mavlink_schema import SCHEMA_DIALECT
 
 BOTH = ("bridge", "controller")
+# The Foxglove pose topics (/tf, /vehicle/pose, /reference/pose) at 25 Hz of simulated time: plenty
+# for a 3D view, and cheaper than every step (/plant/state and /controller/state have every step).
+POSE_PERIOD_NS = 40_000_000
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from . import wire
 from .link import LinkError, exposure_warning
 from .linked_process import LinkedProcess
+from .log_topics import POSE_PERIOD_NS
 from .plant import PlantError, plant_from_scenario
 from .scenario import Scenario
 from .signing import Signing
@@ -100,6 +101,7 @@ class Bridge(LinkedProcess):
         self._target = None  # the last POSITION_TARGET_LOCAL_NED: (time_boot_ms, position)
         self._path: list = []
         self._next_scene_ns = 0
+        self._next_pose_ns = 0
 
     # -- time ----------------------------------------------------------------------------------------
     @property
@@ -193,7 +195,9 @@ class Bridge(LinkedProcess):
                                           "nu_dot": out[22:28], "euler": out[13:16],
                                           "current": self.current, "error_code": self.plant.error_code},
                          sim_ns)
-        self.log.vehicle_pose(sim_ns, pos, quat)
+        if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
+            self.log.vehicle_pose(sim_ns, pos, quat)
+            self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         if sim_ns >= self._next_counters_ns:
             self._publish_counters()
             self._next_counters_ns = sim_ns + COUNTERS_PERIOD_NS

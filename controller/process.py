@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge import wire
 from bridge.linked_process import LinkedProcess
+from bridge.log_topics import POSE_PERIOD_NS
 from bridge.scenario import Scenario
 from bridge.signing import Signing
 from bridge.timing import spread, timing_record
@@ -61,6 +62,7 @@ class ControllerProcess(LinkedProcess):
         self._next_heartbeat = 0.0
         self._wall_start = None
         self._next_report_usec = 0
+        self._next_pose_ns = 0
         self.commanding = False  # true once the vehicle may be commanded: from then on, neutral on exit
         self.last_command_wall = None
         self.compute_s: list[float] = []
@@ -254,7 +256,9 @@ class ControllerProcess(LinkedProcess):
             "omega_d": s.nu_desired[3:], "nu_r": s.nu_r, "pos_err": s.pos_error, "quat_err": s.quat_error,
             "s": s.s, "a_hat": s.a_hat, "P_norm": s.P_norm, "lambda": s.forgetting, "e1": s.e1,
             "margin": s.margin, "tau": s.tau_requested}, sim_ns)
-        self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
+        if sim_ns >= self._next_pose_ns:  # as the bridge's /vehicle/pose: 25 Hz is plenty for the 3D view
+            self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
+            self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         self.states.append(s)
 
     def _heartbeat(self) -> None:
