@@ -111,11 +111,12 @@ TRAJECTORIES = {c.kind: c for c in (SpiralConfig, StationKeepingConfig)}
 @dataclass(frozen=True)
 class ScalingConfig:
     enabled: bool = _key(False, "online trajectory scaling on (paper §IV)")
-    speed_up_rate: float = _key(2.0, "pole of the critically damped speed-up filter (rad/s) [ours]", gt=0.0)
-    slow_down_rate: float = _key(4.0, "pole of the slow-down filter, in [speed_up_rate/2, 2 speed_up_rate] "
-                                 "(rad/s) [ours]", gt=0.0)
-    slow_down_above: float = _key(0.85, "slow down when the margin mu exceeds this [ours]", gt=0.0)
-    speed_up_below: float = _key(0.75, "speed up again when mu falls below this [ours]", gt=0.0)
+    rate: float = _key(4.0, "pole of the critically damped filter on sigma_dot that the speed-up and "
+                       "slow-down filters share (rad/s) [ours]", gt=0.0)
+    slow_down_above: float = _key(0.9, "the margin mu = max_i |tau_i| / tau_max_i from which the reference "
+                                  "slows down fully (target sigma_dot 0) [ours]", gt=0.0)
+    speed_up_below: float = _key(0.75, "the margin below which it flies at full speed (target 1); linear in "
+                                 "between [ours]", gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -350,11 +351,8 @@ def _check_together(s: Scenario):
                             "(it keeps ||P||_F <= k0 at every step)")
     if c.k0 <= c.P0 * math.sqrt(18):
         raise ScenarioError(f"{s.source} [controller] k0: {c.k0!r} must exceed ||P(0)||_F = {c.P0 * math.sqrt(18):g}")
-    if not 0.5 * scaling.speed_up_rate <= scaling.slow_down_rate <= 2.0 * scaling.speed_up_rate:
-        raise ScenarioError(f"{s.source} [scaling] slow_down_rate: {scaling.slow_down_rate!r} must lie in "
-                            "[speed_up_rate / 2, 2 speed_up_rate] (it keeps 0 <= sigma_dot <= 1)")
-    if scaling.speed_up_below > scaling.slow_down_above:
-        raise ScenarioError(f"{s.source} [scaling] speed_up_below: {scaling.speed_up_below!r} must be <= "
+    if scaling.speed_up_below >= scaling.slow_down_above:
+        raise ScenarioError(f"{s.source} [scaling] speed_up_below: {scaling.speed_up_below!r} must be < "
                             f"slow_down_above ({scaling.slow_down_above!r})")
     if s.actuators.full_scale and any(f < m for f, m in zip(s.actuators.full_scale, s.actuators.tau_max)):
         raise ScenarioError(f"{s.source} [actuators] full_scale: every axis must be >= tau_max "

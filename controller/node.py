@@ -81,7 +81,7 @@ def scaler_from(scenario: Scenario):
     s = scenario.scaling
     if not s.enabled:
         return Unscaled()
-    return TrajectoryScaler(s.speed_up_rate, s.slow_down_rate, s.slow_down_above, s.speed_up_below)
+    return TrajectoryScaler(s.rate, s.slow_down_above, s.speed_up_below)
 
 
 class Controller:

@@ -1,16 +1,23 @@
 """Online trajectory scaling: the reference is flown on a virtual time sigma (CONTROL.md §7, paper §IV).
 
 The requested wrench is affine in sigma_ddot, so it stays continuous only if sigma_dot *and*
-sigma_ddot do: the speed-up and slow-down filters share the state (sigma, sigma_dot, sigma_ddot)
-and differ only in target and rate. Each is a critically damped second-order filter on sigma_dot,
+sigma_ddot do: the speed-up filter (target sigma_dot = 1) and the slow-down filter (target 0) share
+the state (sigma, sigma_dot, sigma_ddot). Both are one critically damped second-order filter on
+sigma_dot, its target blended by the saturation margin mu:
 
-    sigma_dddot = rate^2 (target - sigma_dot) - 2 rate sigma_ddot,   target 1 (speed up) or 0 (slow down).
+    sigma_dddot = rate^2 (target - sigma_dot) - 2 rate sigma_ddot,
+    target = 1 (speed up) for mu <= speed_up_below, 0 (slow down) for mu >= slow_down_above,
+             linear in between.
 
-Under such a filter c = sigma_ddot + rate (sigma_dot - target) keeps its sign (it decays as
-e^(-rate t)), so the wedge -rate_down sigma_dot <= sigma_ddot <= rate_up (1 - sigma_dot) is
-invariant under either filter and any switching between them as long as
-rate_up / 2 <= rate_down <= 2 rate_up; starting at sigma_dot = 1, sigma_ddot = 0, this keeps
-0 <= sigma_dot <= 1: sigma never runs backwards and never outruns the nominal trajectory.
+Why blend rather than switch: the wrench answers sigma_ddot at once, so a switch on mu closes a
+fast relay loop (measured: the requested X chattered as a 330-440 N sawtooth at 12-16 Hz); with
+the blend the loop settles (X steady at 418 N on the paper's run, peak 489 N under the 500 N limit).
+
+Why the bounds hold: under either extreme filter c = sigma_ddot + rate (sigma_dot - target) keeps
+its sign, so the wedge -rate sigma_dot <= sigma_ddot <= rate (1 - sigma_dot) is invariant; the
+vector field is affine in the target, so any target in [0, 1] -- a convex combination of the two --
+points into the wedge too. From sigma_dot = 1, sigma_ddot = 0 this keeps 0 <= sigma_dot <= 1: sigma
+never runs backwards and never outruns the nominal trajectory, whatever the margin does.
 """
 
 import numpy as np
@@ -36,26 +43,25 @@ class Unscaled:
 
 
 class TrajectoryScaler:
-    """Slows the reference down while the requested wrench saturates, speeds it back up when not.
+    """Slows the reference down while the requested wrench nears saturation, speeds it back up when not."""
 
-    Hysteresis on the margin mu: slow down when mu > slow_down_above, speed up again when
-    mu < speed_up_below (speed_up_below <= slow_down_above <= 1 stops before the limit is reached).
-    """
+    def __init__(self, rate: float, slow_down_above: float, speed_up_below: float):
+        if not rate > 0:
+            raise ValueError(f"rate = {rate} must be > 0")
+        if not 0.0 < speed_up_below < slow_down_above:
+            raise ValueError(f"need 0 < speed_up_below ({speed_up_below}) < slow_down_above ({slow_down_above})")
+        self.rate, self.slow_down_above, self.speed_up_below = rate, slow_down_above, speed_up_below
+        self.sigma, self.sigma_dot, self.sigma_ddot = 0.0, 1.0, 0.0
+        self.target = 1.0
 
-    def __init__(self, speed_up_rate: float, slow_down_rate: float, slow_down_above: float,
-                 speed_up_below: float):
-        if not 0.5 * speed_up_rate <= slow_down_rate <= 2.0 * speed_up_rate:
-            raise ValueError(f"slow_down_rate = {slow_down_rate} must lie in [speed_up_rate / 2, 2 speed_up_rate] "
-                             f"= [{0.5 * speed_up_rate}, {2.0 * speed_up_rate}] to keep 0 <= sigma_dot <= 1")
-        if not 0.0 < speed_up_below <= slow_down_above:
-            raise ValueError(f"need 0 < speed_up_below ({speed_up_below}) <= slow_down_above ({slow_down_above})")
-        self.rates = {False: speed_up_rate, True: slow_down_rate}
-        self.slow_down_above, self.speed_up_below = slow_down_above, speed_up_below
-        self.sigma, self.sigma_dot, self.sigma_ddot, self.slowing = 0.0, 1.0, 0.0, False
+    @property
+    def slowing(self) -> bool:
+        """Whether the slow-down filter has any weight (the margin is above the full-speed band)."""
+        return self.target < 1.0
 
     def advance(self, h: float) -> None:
-        """The exact flow of the selected filter over h (python-control's c2d gives the same)."""
-        rate, target = self.rates[self.slowing], 0.0 if self.slowing else 1.0
+        """The exact flow of the filter over h with the target held (python-control's c2d gives the same)."""
+        rate, target = self.rate, self.target
         e, c = self.sigma_dot - target, self.sigma_ddot + rate * (self.sigma_dot - target)
         decay = np.exp(-rate * h)
         self.sigma += target * h + e * (1.0 - decay) / rate + c * ((1.0 - decay) / rate**2 - h * decay / rate)
@@ -64,15 +70,14 @@ class TrajectoryScaler:
         self.sigma_ddot = c * decay - rate * e
 
     def select(self, margin: float) -> None:
-        if margin > self.slow_down_above:
-            self.slowing = True
-        elif margin < self.speed_up_below:
-            self.slowing = False
+        """The target for the next period from the margin mu of this one."""
+        blend = (self.slow_down_above - margin) / (self.slow_down_above - self.speed_up_below)
+        self.target = min(max(blend, 0.0), 1.0)
 
-    def filter(self, slowing: bool):
+    def filter(self):
         """The filter as a python-control state-space system: states (sigma, sigma_dot, sigma_ddot),
         input the target sigma_dot, for design checks (poles, damping, step response, c2d)."""
         import control  # only for design and checks: it costs a second to import
-        rate = self.rates[slowing]
+        rate = self.rate
         A = [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -rate**2, -2.0 * rate]]
         return control.ss(A, [[0.0], [0.0], [rate**2]], np.eye(3), np.zeros((3, 1)))

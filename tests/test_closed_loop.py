@@ -182,11 +182,16 @@ def test_scaling_keeps_the_requested_surge_force_near_the_limit(scaling):
     assert peaks["unlimited"] > 4 * LIMIT and peaks["unscaled"] > 8 * LIMIT
     assert peaks["scaled"] <= 1.05 * LIMIT
     assert position_error(scaling["unscaled"]).max() > 5.0 > 20 * position_error(scaling["scaled"]).max()
+    # and smoothly: no relay chatter while it rides the limit (a switched design showed ~3400 N/s)
+    scaled = scaling["scaled"]
+    riding = scaled.time > 10.0
+    surge_rate = np.diff(scaled.tau_requested[riding, 0]) / np.diff(scaled.time[riding])
+    assert np.sqrt(np.mean(surge_rate**2)) < 100.0
 
 
 def test_scaling_flies_the_whole_path_with_continuous_sigma_dot_and_sigma_ddot(scaling):
     result, scenario = scaling["scaled"], load_scenario("paper_scaling")
-    rate, h = scenario.scaling.slow_down_rate, scenario.run.dt
+    rate, h = scenario.scaling.rate, scenario.run.dt
     assert result.sigma[-1] == pytest.approx(100.0, abs=h) and result.time[-1] > 150.0
     assert np.all((0.0 <= result.sigma_dot) & (result.sigma_dot <= 1.0)) and result.sigma_dot.min() < 0.6
     assert np.all(np.diff(result.sigma) >= 0.0)

@@ -50,7 +50,7 @@ def test_time_must_increase_and_a_refused_call_changes_nothing():
 def test_the_controller_is_deterministic_and_returns_the_saturated_wrench(built_fmu):
     """Two controllers fed the same measurements give bit-identical wrenches; what they return is the
     requested wrench clamped to the limits, and the FMU applies exactly that."""
-    scenario = load_scenario("paper_scaling", {"run.duration": 3.0})
+    scenario = load_scenario("paper_scaling", {"run.duration": 3.0, "scaling.enabled": False})  # it saturates
     first, second = Controller(scenario), Controller(scenario)
     saturated = 0
     with plant_from_scenario(scenario) as plant:

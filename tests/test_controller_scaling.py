@@ -6,14 +6,13 @@ import pytest
 
 from controller.scaling import TrajectoryScaler, Unscaled, saturation_margin
 
-SCALER = dict(speed_up_rate=2.0, slow_down_rate=4.0, slow_down_above=0.85, speed_up_below=0.75)
+SCALER = dict(rate=4.0, slow_down_above=0.9, speed_up_below=0.75)
 
 
-@pytest.mark.parametrize("slowing", [False, True])
-def test_each_filter_is_critically_damped_with_unit_gain_and_no_overshoot(slowing):
+def test_the_filter_is_critically_damped_with_unit_gain_and_no_overshoot():
     scaler = TrajectoryScaler(**SCALER)
-    rate = scaler.rates[slowing]
-    system = scaler.filter(slowing)
+    rate = scaler.rate
+    system = scaler.filter()
     assert not system.A[:, 0].any()  # sigma feeds nothing back: (sigma_dot, sigma_ddot) is the filter
     speed = control.ss(system.A[1:, 1:], system.B[1:], [[1.0, 0.0]], 0.0)  # target -> sigma_dot
     assert np.allclose(np.sort(np.real(control.poles(system))), [-rate, -rate, 0.0], rtol=1e-6, atol=1e-9)
@@ -27,31 +26,32 @@ def test_each_filter_is_critically_damped_with_unit_gain_and_no_overshoot(slowin
     assert info["SettlingTime"] == pytest.approx(5.83 / rate, rel=0.02)  # 2 % band of (1 + w t) e^-wt
 
 
-@pytest.mark.parametrize("slowing", [False, True])
+@pytest.mark.parametrize("target", [0.0, 0.37, 1.0])
 @pytest.mark.parametrize("h", [0.01, 0.005, 0.3])
-def test_the_exact_flow_equals_python_control_c2d(slowing, h):
-    """advance(h) is the zero-order-hold discretisation of the filter (its target is constant)."""
+def test_the_exact_flow_equals_python_control_c2d(target, h):
+    """advance(h) is the zero-order-hold discretisation of the filter (its target held over h)."""
     rng = np.random.default_rng(7)
-    discrete = control.c2d(TrajectoryScaler(**SCALER).filter(slowing), h, method="zoh")
+    discrete = control.c2d(TrajectoryScaler(**SCALER).filter(), h, method="zoh")
     for _ in range(5):
         scaler = TrajectoryScaler(**SCALER)
-        scaler.slowing = slowing
+        scaler.target = target
         state = np.array([rng.uniform(0, 50), rng.uniform(0.2, 0.8), rng.uniform(-0.3, 0.3)])
         scaler.sigma, scaler.sigma_dot, scaler.sigma_ddot = state
         scaler.advance(h)
-        target = 0.0 if slowing else 1.0
         expected = discrete.A @ state + discrete.B[:, 0] * target
         assert np.allclose([scaler.sigma, scaler.sigma_dot, scaler.sigma_ddot], expected, rtol=1e-10, atol=1e-12)
 
 
-def test_any_switching_keeps_sigma_dot_in_0_1_and_sigma_increasing():
-    """Random margins switch the filters at random: 0 <= sigma_dot <= 1 and sigma never decreases,
+def test_any_margins_keep_sigma_dot_in_0_1_and_sigma_increasing():
+    """Random margins blend the filters at random: 0 <= sigma_dot <= 1 and sigma never decreases,
     and (sigma_dot, sigma_ddot) move by at most h times their bounded rates (continuity)."""
     rng = np.random.default_rng(3)
     scaler, h = TrajectoryScaler(**SCALER), 0.01
-    rate = SCALER["slow_down_rate"]
+    rate = SCALER["rate"]
     previous = (scaler.sigma, scaler.sigma_dot, scaler.sigma_ddot)
-    for margin in rng.choice([0.2, 0.8, 3.0], size=20000, p=[0.45, 0.1, 0.45]):
+    margins = np.concatenate([rng.choice([0.2, 0.8, 3.0], size=10000, p=[0.45, 0.1, 0.45]),
+                              rng.uniform(0.0, 1.5, size=10000)])
+    for margin in margins:
         scaler.select(margin)
         scaler.advance(h)
         assert 0.0 <= scaler.sigma_dot <= 1.0
@@ -70,18 +70,18 @@ def test_a_sustained_impossible_demand_stops_the_reference_without_going_backwar
         sigmas.append(scaler.sigma)
     assert np.all(np.isfinite(sigmas)) and np.all(np.diff(sigmas) >= 0.0)
     assert scaler.sigma_dot < 1e-12 and abs(scaler.sigma_ddot) < 1e-12
-    assert scaler.sigma == pytest.approx(2.0 / SCALER["slow_down_rate"], rel=1e-6)  # int of (1 + w t) e^-wt
+    assert scaler.sigma == pytest.approx(2.0 / SCALER["rate"], rel=1e-6)  # int of (1 + w t) e^-wt
     for _ in range(1000):  # and it comes back when the demand does
         scaler.select(0.1)
         scaler.advance(h)
     assert scaler.sigma_dot == pytest.approx(1.0, abs=1e-6)
 
 
-def test_hysteresis_and_margin():
+def test_the_target_falls_linearly_with_the_margin_between_the_thresholds():
     scaler = TrajectoryScaler(**SCALER)
-    for margin, slowing in ((0.8, False), (0.9, True), (0.8, True), (0.7, False)):
+    for margin, target in ((0.1, 1.0), (0.75, 1.0), (0.825, 0.5), (0.9, 0.0), (4.0, 0.0)):
         scaler.select(margin)
-        assert scaler.slowing is slowing
+        assert scaler.target == pytest.approx(target) and scaler.slowing is (target < 1.0)
     assert saturation_margin([100.0, -600.0, 0, 0, 0, 0], np.array([500.0, 1000.0, 1, 1, 1, 1])) == 0.6
     unscaled = Unscaled()
     unscaled.select(100.0)
@@ -89,8 +89,8 @@ def test_hysteresis_and_margin():
     assert (unscaled.sigma, unscaled.sigma_dot, unscaled.sigma_ddot) == (0.25, 1.0, 0.0)
 
 
-def test_rates_that_would_break_the_bounds_are_refused():
-    with pytest.raises(ValueError, match="slow_down_rate"):
-        TrajectoryScaler(**{**SCALER, "slow_down_rate": 5.0})
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match="rate = 0"):
+        TrajectoryScaler(**{**SCALER, "rate": 0.0})
     with pytest.raises(ValueError, match="speed_up_below"):
         TrajectoryScaler(**{**SCALER, "speed_up_below": 0.9})

@@ -92,7 +92,7 @@ def write(tmp_path, text):
     ("[controller]\nlambda0 = 200\n", r"lambda0 \* \[run\] dt = 2 must be <= 1"),
     ("[controller]\ninitial_estimate = [1, 2]\n", r"initial_estimate: expected a number or expected a list of 18"),
     ("[scaling]\nenabled = 1\n", r"\[scaling\] enabled: expected true or false"),
-    ("[scaling]\nslow_down_rate = 9\n", r"slow_down_rate: 9.0 must lie in \[speed_up_rate / 2, 2 speed_up_rate\]"),
+    ("[scaling]\nspeed_up_below = 0.95\n", r"speed_up_below: 0.95 must be < slow_down_above \(0.9\)"),
     ("[trajectory]\nkind = 'circle'\n", r"kind: 'circle' is not one of spiral, station_keeping"),
     ("[trajectory]\nkind = 'station_keeping'\nx_m = 3\n", r"\(kind = 'station_keeping'\): unknown key 'x_m'"),
     ("[plant]\nM_X = -5\n", r"\[plant\] M_X: -5.0 is out of range, must be > 0"),
