@@ -341,7 +341,7 @@ class Bridge(LinkedProcess):
             self._next_heartbeat = now + HEARTBEAT_PERIOD
 
     def _heartbeat_message(self, active: bool):
-        return wire.heartbeat(self.link.mav, vehicle=True, active=active)
+        return wire.heartbeat(vehicle=True, active=active)
 
     def _event(self, level: str, text: str) -> None:
         """A warning or event: /log, and STATUSTEXT on the link (once a controller listens)."""

@@ -47,7 +47,8 @@ def usec(t: float) -> int:
     return int(round(t * 1e6))
 
 
-def heartbeat(mav: mavlink.MAVLink, vehicle: bool, active: bool = True) -> mavlink.MAVLink_message:
+def heartbeat(vehicle: bool, active: bool = True) -> mavlink.MAVLink_message:
+    """The vehicle's (sim profile) or the controller's (a GCS) HEARTBEAT; POWEROFF when not `active`."""
     if vehicle:
         return mavlink.MAVLink_heartbeat_message(
             mavlink.MAV_TYPE_SUBMARINE, mavlink.MAV_AUTOPILOT_GENERIC,

@@ -264,7 +264,7 @@ class ControllerProcess(LinkedProcess):
     def _heartbeat(self) -> None:
         now = time.monotonic()
         if now >= self._next_heartbeat:
-            self.link.send(wire.heartbeat(self.link.mav, vehicle=False))
+            self.link.send(wire.heartbeat(vehicle=False))
             self._next_heartbeat = now + HEARTBEAT_PERIOD
 
     def _finish(self, code: int) -> None:

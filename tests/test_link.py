@@ -47,7 +47,7 @@ def packed(message, system=255, component=190) -> bytes:
 
 def test_state_and_command_round_trip_in_float32(pair):
     vehicle, controller, _, frames = pair
-    controller.send(wire.heartbeat(controller.mav, vehicle=False))
+    controller.send(wire.heartbeat(vehicle=False))
     hello = receive_one(vehicle)
     assert [m.get_type() for m in hello] == ["HEARTBEAT"]
     vehicle.reply_to(hello[0].address)  # the vehicle answers only where its owner says
@@ -71,7 +71,7 @@ def test_state_and_command_round_trip_in_float32(pair):
 
 def test_junk_is_counted_once_per_datagram_by_reason_and_valid_frames_survive(pair):
     vehicle, controller, port, _ = pair
-    good = packed(wire.heartbeat(None, vehicle=False))
+    good = packed(wire.heartbeat(vehicle=False))
     corrupt = bytearray(good)
     corrupt[-1] ^= 0xFF
     unknown = bytearray(good)
@@ -109,7 +109,7 @@ def test_sequence_gaps_are_counted_but_duplicates_and_late_frames_are_not():
     sender = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     frames = []
     for _ in range(6):
-        frames.append(bytes(wire.heartbeat(None, vehicle=False).pack(sender)))
+        frames.append(bytes(wire.heartbeat(vehicle=False).pack(sender)))
         sender.seq = (sender.seq + 1) % 256
     link = Link(f"udpin:127.0.0.1:{free_port()}", system=1, component=1)
     try:

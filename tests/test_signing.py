@@ -50,7 +50,7 @@ def test_a_genuine_stream_passes_and_replays_do_not():
 def test_unsigned_wrong_key_and_too_old_frames_are_refused():
     signing = Signing(KEY)
     assert signing.check(bytes(command().pack(mavlink.MAVLink(None, 255, 190)))) == "unsigned"
-    mavlink1 = bytes(wire.heartbeat(None, vehicle=False).pack(mavlink.MAVLink(None, 255, 190), force_mavlink1=True))
+    mavlink1 = bytes(wire.heartbeat(vehicle=False).pack(mavlink.MAVLink(None, 255, 190), force_mavlink1=True))
     assert Signing(KEY, allow_unsigned_heartbeat=True).check(mavlink1) == "unsigned"  # MAVLink 1 cannot sign
     assert signing.check(signed_frame(command(), key=OTHER_KEY)) == "bad_signature"
     tampered = bytearray(signed_frame(command()))
@@ -61,7 +61,7 @@ def test_unsigned_wrong_key_and_too_old_frames_are_refused():
 
 
 def test_unsigned_heartbeats_pass_only_when_allowed():
-    heartbeat = bytes(wire.heartbeat(None, vehicle=False).pack(mavlink.MAVLink(None, 255, 190)))
+    heartbeat = bytes(wire.heartbeat(vehicle=False).pack(mavlink.MAVLink(None, 255, 190)))
     assert Signing(KEY).check(heartbeat) == "unsigned"
     assert Signing(KEY, allow_unsigned_heartbeat=True).check(heartbeat) is None
     assert Signing(KEY, allow_unsigned_heartbeat=True).check(bytes(command().pack(mavlink.MAVLink(None, 255, 190)))) \
