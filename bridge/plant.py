@@ -71,6 +71,7 @@ class Plant:
         self.fmu_files = fmu or cached_fmu()
         self.guid = self.fmu_files.guid
         self.messages: deque[tuple[str, str, str]] = deque(maxlen=200)  # (status, category, message)
+        self._error_code = 0
         self._id = next(_ids)
         _SINKS[self._id] = self.messages
         self._callbacks = fmi2CallbackFunctions()
@@ -117,7 +118,14 @@ class Plant:
             return function(*args, **kwargs)
         except FMICallException as e:
             logged = [m for s, _, m in list(self.messages)[mark:] if s in ("error", "fatal")]
+            self._refresh_error_code()
             raise PlantError(logged[-1] if logged else str(e)) from None
+
+    def _refresh_error_code(self) -> None:
+        """The FMU sets error_code only in a call that fails, so reading it then keeps `error_code` exact
+        without a getInteger on every step."""
+        if getattr(self._fmu, "component", None) is not None:  # not instantiated: nothing to read
+            self._error_code = self._fmu.getInteger([VR["error_code"]])[0]
 
     def _read_outputs(self):
         self._call(self._fmu.fmi2GetReal, self._fmu.component, self._vr_out, STEP_OUTPUTS, self._out)
@@ -153,7 +161,8 @@ class Plant:
 
     @property
     def error_code(self) -> int:
-        return self._call(self._fmu.getInteger, [VR["error_code"]])[0]
+        """The FMU's Integer output error_code (0 = fine; sticky)."""
+        return self._error_code
 
     def __getattr__(self, name):  # pos, quat, nu, euler, tau_applied, nu_dot as copies
         if name in _STEP:
