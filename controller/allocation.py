@@ -51,10 +51,13 @@ def check_rank(B, frame: str) -> None:
     rank = int(np.sum(singular > RANK_TOLERANCE * singular[0])) if singular.size and singular[0] > 0 else 0
     if rank == 6:
         return
-    unreachable = U[:, rank:]  # wrench directions no thrust combination gives
-    axis = int(np.argmax(np.linalg.norm(unreachable, axis=1)))
+    reach = np.linalg.norm(U[:, rank:], axis=1)  # how much of each axis lies where no thrust combination gives
+    # Every axis as far out of reach as the farthest, in axis order: with several at once (a planar frame
+    # misses Z, K and M alike) one of them picked by argmax would depend on round-off in the SVD.
+    axes = [AXIS_NAMES[i] for i in range(6) if reach[i] >= reach.max() - 1e-9]
+    named = axes[0] if len(axes) == 1 else ", ".join(axes[:-1]) + " or " + axes[-1]
     raise AllocationError(f"frame {frame!r}: its configuration matrix B has rank {rank} < 6, so no thrust "
-                          f"combination gives a pure {AXIS_NAMES[axis]}; the 6-DOF law needs all six axes: "
+                          f"combination gives a pure {named}; the 6-DOF law needs all six axes: "
                           "add or re-aim a thruster (or use [plant] input_mode = 'wrench')")
 
 

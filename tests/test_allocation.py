@@ -109,7 +109,7 @@ def planar_frame(name, count=8):
 
 
 def test_a_frame_without_full_rank_is_refused_with_the_rank_and_the_axis():
-    with pytest.raises(AllocationError, match=r"'flat'.* rank 3 < 6.* pure Z \(heave force\)"):
+    with pytest.raises(AllocationError, match=r"'flat'.* rank 3 < 6.* pure Z \(heave force\), K \(roll moment\) or M \(pitch moment\);"):
         Allocator(planar_frame("flat"), T200)
     no_yaw = Frame("no_yaw", factors=((0,) * 6,) * 6,  # six thrusters through the origin: no moment about z
                    positions=((0, 0, 0.2), (0, 0, -0.2), (0, 0, 0.2), (0, 0, -0.2), (0.2, 0, 0), (0, 0.2, 0)),
