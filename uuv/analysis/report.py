@@ -87,8 +87,9 @@ def _water_section(runs: list[LoggedRun]) -> list[str]:
         return []
     results = {run.label: water.summary(water.from_log(run), run.scenario) for run in real}
     lines = ["## Real water", "", "Tracking errors from the truth (`/plant/state` against the controller's reference);"
-             " each estimate's range over the end of the run (bounded or drifting) and its growth (max |â| over"
-             " the last quarter of the run / over the quarter before, at least 10 units).", ""]
+             " each estimate's range over the end of the run (bounded or drifting) and its growth (mean |â − a|, a"
+             " the truth, 0 for the disturbance, over the last quarter of the run / over the quarter before, at"
+             " least 10 units).", ""]
     rows = [[label, number(r["truth_rms_position_error_m"]), number(r["truth_rms_attitude_error_rad"]),
              number(r["truth_max_position_error_m"]), number(r["window_s"]), number(max(r["estimate_range"])),
              number(max(r["estimate_growth"]))] for label, r in results.items()]

@@ -20,6 +20,7 @@ from .runs import LoggedRun
 PLANT = "/plant/state"
 WINDOW_S = 300.0  # the end of the run over which an estimate's range is measured
 GROWTH_FLOOR = 10.0  # kg, N.s/m, N, ...: an estimate hovering below this does not "grow" by its ratio
+DRIFT_WINDOWS = 10  # of the last half: 30 s each in a 600-s run, about two turns of the spiral
 
 
 @dataclass(frozen=True)
@@ -62,14 +63,29 @@ def true_drag(truth: Truth, scenario) -> np.ndarray:
 
 
 def summary(truth: Truth, scenario) -> dict:
-    """Truth errors, each estimate's range over the window and its growth (max |a_hat| over the last
-    quarter of the run / max(max |a_hat| over the quarter before, GROWTH_FLOOR): > 1 grows), the
-    disturbance estimate and the drag."""
+    """Truth errors, each estimate's range over the window, its growth and whether it drifts, the
+    disturbance estimate and the drag.
+
+    Both growth figures measure |a_hat - a|, the distance from the truth a (from 0 for the disturbance,
+    which has none): an estimate converging to its truth from below is bounded (the Lyapunov argument
+    bounds a_hat - a), though |a_hat| grows.
+      - growth: its mean over the last quarter of the run / max(its mean over the quarter before,
+        GROWTH_FLOOR); > 1 grows. A rate, weak as a test: a linear drift from 0 gives 7/5, and z_GB W's
+        drift to -1218 before its bounds 1.13 (it started from -990 at half time).
+      - drifting: its means over DRIFT_WINDOWS equal windows of the last half rise from each window to
+        the next (the issue's "monotone growth over the last half"), unless the estimate ends held at
+        a bound (within 1 % of max(|a|, GROWTH_FLOOR)), where the projection stops it. z_GB W's drift
+        before its bounds is one (10 windows of 30 s); a stationary estimate rises 9 times in a row
+        with probability 1/10!."""
     position = np.linalg.norm(truth.pos - truth.pos_desired, axis=1)
     attitude = attitude_error_angles(truth.quat, truth.quat_desired)
     end = window(truth)
     n = len(truth.time)
-    third, last = truth.a_hat[n // 2: 3 * n // 4], truth.a_hat[3 * n // 4:]
+    a = np.nan_to_num(np.array(truths(scenario)), nan=0.0)
+    off = np.abs(truth.a_hat - a)
+    third, last = off[n // 2: 3 * n // 4].mean(axis=0), off[3 * n // 4:].mean(axis=0)
+    means = np.array([chunk.mean(axis=0) for chunk in np.array_split(off[n // 2:], DRIFT_WINDOWS)])
+    rising = np.all(np.diff(means, axis=0) > 0.0, axis=0)
     figures = {
         "truth_rms_position_error_m": float(np.sqrt(np.mean(position ** 2))),
         "truth_rms_attitude_error_rad": float(np.sqrt(np.mean(attitude ** 2))),
@@ -78,7 +94,8 @@ def summary(truth: Truth, scenario) -> dict:
         "window_s": float(truth.time[-1] - truth.time[end][0]),
         "final_estimate": truth.a_hat[-1].tolist(),
         "estimate_range": np.ptp(truth.a_hat[end], axis=0).tolist(),
-        "estimate_growth": (np.abs(last).max(axis=0) / np.maximum(np.abs(third).max(axis=0), GROWTH_FLOOR)).tolist(),
+        "estimate_growth": (last / np.maximum(third, GROWTH_FLOOR)).tolist(),
+        "estimate_drifting": (rising & ~held_at_bound(truth.a_hat[-1], a, scenario)).tolist(),
     }
     c = scenario.controller
     if c.disturbance:
@@ -88,6 +105,15 @@ def summary(truth: Truth, scenario) -> dict:
         figures["true_current_drag_mean"] = drag.mean(axis=0)[:axes].tolist()
         figures["true_current_drag_rms"] = np.sqrt(np.mean(drag ** 2, axis=0))[:axes].tolist()
     return figures
+
+
+def held_at_bound(a_hat, a, scenario) -> np.ndarray:
+    """Per parameter: a_hat within 1 % of max(|a|, GROWTH_FLOOR) of one of its projection bounds."""
+    c = scenario.controller
+    if not c.projection:
+        return np.zeros(len(a_hat), dtype=bool)
+    near = 0.01 * np.maximum(np.abs(a), GROWTH_FLOOR)
+    return np.any([np.abs(a_hat - np.array(b)) <= near for b in c.bounds(scenario.plant.value("W"))], axis=0)
 
 
 def parameter_names(scenario) -> list[str]:
