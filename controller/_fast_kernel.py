@@ -54,6 +54,7 @@ from .fast import (
     I_SCALED,
     I_SIGN_AWARE,
     I_TRAJ,
+    I_VERTICAL_WATER,
     LAW_BGF,
     LAW_TEB,
     NO_DIRECTION,
@@ -765,10 +766,11 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
     for i in range(6):
         s[i] = nu[i] - nu_r[i]
     # the regressor with the extensions' columns
-    water = np.zeros(6)  # navigation.NavigationFilter.water: [R^T c; 0]
+    water = np.zeros(6)  # navigation.NavigationFilter.water: [R^T c; 0] (c_D = 0 without vertical_current)
     if ci[I_RELATIVE_DRAG]:
+        c_down = st[S_NAV_X + 8] if ci[I_VERTICAL_WATER] else 0.0
         for i in range(3):
-            water[i] = R[0, i] * st[S_NAV_X + 6] + R[1, i] * st[S_NAV_X + 7] + R[2, i] * st[S_NAV_X + 8]
+            water[i] = R[0, i] * st[S_NAV_X + 6] + R[1, i] * st[S_NAV_X + 7] + R[2, i] * c_down
     Y = np.empty((6, n))
     regressor(nu, nu_r, nu_r_dot, water, Y)
     extra_columns(ci, R, Y)

@@ -13,6 +13,13 @@ linear in x = [p; v; c] for the known q, omega and the drag taken at the estimat
 F = I + h A, P+ = F P F^T + Q h, Q = diag(q_p^2 I, q_a^2 I, q_c^2 I). Without c the wrench that holds
 the vehicle against the current would be read as an acceleration.
 
+The law's relative drag subtracts nu_c = [R^T c; 0] (`water`); with `vertical_current = false` only the
+horizontal current, c = (c_N, c_E, 0): an ocean current is horizontal, and c_D is where this filter puts
+the steady vertical force its model leaves out, W - B above all (0.1 m/s of vertical current holds 20
+N of heave drag). The filter keeps c_D for its own prediction; the law's drag columns would otherwise
+fly against a fictitious vertical current: the known law, every sensor perfect and no current, held a
+0.020-rad pitch error with it, 0.0002 rad without (current_spiral_extended, 60 s).
+
 Correction on each fix (a measurement that changed since the last step: a new sample; the same
 rule over MAVLink and in process), with the fix's latency L known from [sensors]: the innovation is
 z - H x(t - L), taken against the estimate of L ago (kept in a short history), and the correction
@@ -57,6 +64,7 @@ class NavigationFilter:
         self.lag_position = round(sensors.position.latency / dt)
         self.lag_velocity = round(sensors.velocity.latency / dt)
         self.initial_current_sigma = config.initial_current
+        self.vertical_current = config.vertical_current
         self.attitude_latency = sensors.attitude.latency if config.attitude_prediction else None
         self.attitude_age = 0.0  # since the attitude sample in hand arrived (s)
         self._quat_raw = None
@@ -106,8 +114,10 @@ class NavigationFilter:
         return self.x[6:].copy()
 
     def water(self, quat) -> np.ndarray:
-        """nu_c = [R(q)^T c; 0], the estimated current in the body (the law's relative drag)."""
-        return np.concatenate((Rquat(quat).T @ self.x[6:], _ZERO_RATES))
+        """nu_c = [R(q)^T c; 0], the estimated current in the body (the law's relative drag); without
+        `vertical_current` c = (c_N, c_E, 0)."""
+        c = self.x[6:] if self.vertical_current else np.array([self.x[6], self.x[7], 0.0])
+        return np.concatenate((Rquat(quat).T @ c, _ZERO_RATES))
 
     def _predict(self, h: float, tau_applied) -> None:
         _, _, quat, omega = self._last  # held over the period, as the wrench was

@@ -222,9 +222,10 @@ VARIANTS = {
     "station_bgf_nav": {"controller.restoring": True, "controller.projection": True},
     "nav_attitude_prediction": {"navigation.attitude_prediction": True, "navigation.attitude_filter": False},
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
+    "vertical_water": {"navigation.vertical_current": True},
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
-               "attitude_filter_alone": "current_spiral_extended"}
+               "attitude_filter_alone": "current_spiral_extended", "vertical_water": "current_spiral_extended"}
 
 
 def random_run(variant, steps=400, seed=1, synced=True):

@@ -340,6 +340,9 @@ class NavigationConfig:
     current_noise: float = _field(0.01, "random walk of the ocean current c the filter estimates (m/s/sqrt(s)) "
                                   "[ours]", gt=0.0)
     initial_current: float = _field(0.5, "standard deviation of c at the start (m/s) [ours]", gt=0.0)
+    vertical_current: bool = _field(True, "the law's relative drag against the filter's whole c (false: its "
+                                    "horizontal part only, c_D = 0; the filter's c_D takes up a vertical force its "
+                                    "model leaves out, such as W - B, not water) [ours]")
     attitude_prediction: bool = _field(False, "carry the held, late attitude sample to the present with the "
                                        "measured rates, for the filter and the law (off: as measured) [ours]")
     attitude_filter: bool = _field(False, "fuse the AHRS and the gyro in an error-state Kalman filter of the "
