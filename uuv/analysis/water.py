@@ -73,10 +73,11 @@ def summary(truth: Truth, scenario) -> dict:
         GROWTH_FLOOR); > 1 grows. A rate, weak as a test: a linear drift from 0 gives 7/5, and z_GB W's
         drift to -1218 before its bounds 1.13 (it started from -990 at half time).
       - drifting: its means over DRIFT_WINDOWS equal windows of the last half rise from each window to
-        the next (the issue's "monotone growth over the last half"), unless the estimate ends held at
-        a bound (within 1 % of max(|a|, GROWTH_FLOOR)), where the projection stops it. z_GB W's drift
-        before its bounds is one (10 windows of 30 s); a stationary estimate rises 9 times in a row
-        with probability 1/10!."""
+        the next (the issue's "monotone growth over the last half") by more than 1 % of
+        max(|a|, GROWTH_FLOOR) in all (the clean paper_bgf's errors creep up by < 0.05 in m2, m5, m6,
+        dl1, dq1), unless the estimate ends held at a bound (within the same 1 %), where the
+        projection stops it. z_GB W's drift before its bounds is one (10 windows of 30 s); a
+        stationary estimate rises 9 times in a row with probability 1/10!."""
     position = np.linalg.norm(truth.pos - truth.pos_desired, axis=1)
     attitude = attitude_error_angles(truth.quat, truth.quat_desired)
     end = window(truth)
@@ -85,7 +86,8 @@ def summary(truth: Truth, scenario) -> dict:
     off = np.abs(truth.a_hat - a)
     third, last = off[n // 2: 3 * n // 4].mean(axis=0), off[3 * n // 4:].mean(axis=0)
     means = np.array([chunk.mean(axis=0) for chunk in np.array_split(off[n // 2:], DRIFT_WINDOWS)])
-    rising = np.all(np.diff(means, axis=0) > 0.0, axis=0)
+    scale = 0.01 * np.maximum(np.abs(a), GROWTH_FLOOR)  # below it a change is not growth
+    rising = np.all(np.diff(means, axis=0) > 0.0, axis=0) & (means[-1] - means[0] > scale)
     figures = {
         "truth_rms_position_error_m": float(np.sqrt(np.mean(position ** 2))),
         "truth_rms_attitude_error_rad": float(np.sqrt(np.mean(attitude ** 2))),

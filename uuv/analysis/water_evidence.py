@@ -2,7 +2,9 @@
 
 Flies in process, on the same seeds, the noise-free current-free BGF (`paper_bgf`), the paper's BGF
 in real water (`current_spiral`), the extended law in the same water (`current_spiral_extended`) and
-that law with a dead zone or with sigma-modification, each for `--duration` seconds of reference
+that law with its restoring pair unbounded (the default before their bounds), with the navigation
+filter's default acceleration noise (before the scenario's measured one), with the law's drag against
+the filter's vertical current too (the default), with a dead zone or with sigma-modification, each for `--duration` seconds of reference
 (default 600), and prints per run the truth-based RMS errors, each estimate's range over the last
 300 s and its growth, and the disturbance estimate against the true current drag.
 
@@ -14,15 +16,24 @@ leakage sigma = 0.01 1/s, a 100-s time constant, slow next to the 600-s run and 
 
 import argparse
 import json
+import math
 
 from uuv.cli.plugins import simulate
-from uuv.scenario import load_scenario
+from uuv.scenario import DEFAULT_UPPER_BOUND, NavigationConfig, load_scenario
 
 from . import water
 
 DEAD_ZONE, LEAKAGE = 0.1, 0.01
+UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4,
+                       "controller.a_max": [DEFAULT_UPPER_BOUND] * 18 + [math.inf] * 4}
+DEFAULT_ACCELERATION_NOISE = NavigationConfig.acceleration_noise
 RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {}),
         "current_spiral_extended": ("current_spiral_extended", {}),
+        "current_spiral_extended, W - B and z_GB W unbounded": ("current_spiral_extended", UNBOUNDED_RESTORING),
+        f"current_spiral_extended, acceleration_noise = {DEFAULT_ACCELERATION_NOISE} (the default)":
+            ("current_spiral_extended", {"navigation.acceleration_noise": DEFAULT_ACCELERATION_NOISE}),
+        "current_spiral_extended, vertical_current = true (the default)":
+            ("current_spiral_extended", {"navigation.vertical_current": True}),
         f"current_spiral_extended, dead_zone = {DEAD_ZONE}": ("current_spiral_extended", {"controller.dead_zone": DEAD_ZONE}),
         f"current_spiral_extended, leakage = {LEAKAGE}": ("current_spiral_extended", {"controller.leakage": LEAKAGE})}
 
@@ -58,6 +69,8 @@ def main(argv=None) -> int:
         print(f"  estimates over the last {r['window_s']:.0f} s: range / growth")
         print("   " + "; ".join(f"{n} {span:.3g} / {g:.2f}" for n, span, g in
                                 zip(r["names"], r["estimate_range"], r["estimate_growth"])))
+        drifting = [n for n, d in zip(r["names"], r["estimate_drifting"]) if d]
+        print(f"  drifting (|a_hat - a| rising over the last half): {', '.join(drifting) or 'none'}")
         print("  final estimates / truth: " + ", ".join(f"{n} {x:.4g}" + (f" / {t:.4g}" if t == t else "")
                                                        for n, x, t in zip(r["names"], r["final_estimate"], r["truths"])))
         if "disturbance_estimate_mean" in r:
