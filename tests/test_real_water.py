@@ -64,8 +64,12 @@ def test_overrides_reach_the_sensor_subtables_and_the_paper_defaults_are_perfect
     assert (s.sensors.position.rate, s.sensors.position.latency, s.sensors.velocity.rate) == (5.0, 0.1, 0.0)
     assert not s.sensors.perfect
     ext = load_scenario(EXTENDED).controller
-    lower, upper = ext.bounds()
-    assert ext.n_parameters == 22 and lower == (0.0,) * 18 + (-math.inf,) * 4 and upper == (1e4,) * 18 + (math.inf,) * 4
+    lower, upper = ext.bounds(1815.0)  # W - B within 10 % of W, z_GB within 0.1 m, d free
+    assert ext.n_parameters == 22 and lower == (0.0,) * 18 + (-181.5, -181.5, -math.inf, -math.inf)
+    assert upper == (1e4,) * 18 + (181.5, 181.5, math.inf, math.inf)
+    assert ext.bounds(0.0) == ((0.0,) * 18 + (-math.inf,) * 4, (1e4,) * 18 + (math.inf,) * 4)  # no weight, no scale
+    W = load_scenario(EXTENDED).plant.value("W")
+    assert W == 1815.0 and load_scenario(EXTENDED, {"plant.W": 100.0}).controller.bounds(100.0)[1][18:20] == (10.0, 10.0)
 
 
 # -- the models -------------------------------------------------------------------------------------
@@ -192,6 +196,25 @@ def test_attitude_prediction_carries_the_late_held_sample_to_the_present():
     assert min(lag) == pytest.approx(speed * 0.02, rel=1e-6) and max(lag) == pytest.approx(speed * 0.03, rel=1e-6)
 
 
+@pytest.mark.slow
+def test_the_laws_drag_sees_no_vertical_current_where_the_filter_carries_w_minus_b():
+    """The known law (true parameters and restoring pair), every sensor perfect, still water: the filter's
+    c_D takes up W - B, which its model leaves out; the law's relative drag against that fictitious
+    vertical current holds the vehicle pitched, against the horizontal current only it flies as
+    without the filter."""
+    perfect = {f"sensors.{s}.{k}": 0.0 for s in ("position", "velocity", "attitude", "angular_rate")
+               for k in ("sigma", "rate", "latency")}
+    still = {"run.duration": 60.0, "controller.law": "known", "controller.disturbance": False,
+             "controller.projection": False, "navigation.attitude_filter": False, "current.mean": [0.0, 0.0, 0.0],
+             "current.sigma": [0.0, 0.0, 0.0], "sensors.angular_rate.bias_walk": 0.0, **perfect}
+    pitch = {}
+    for label, extra in (("vertical", {"navigation.vertical_current": True}), ("horizontal", {}),
+                         ("no filter", {"navigation.filter": False, "controller.relative_drag": False})):
+        scenario = load_scenario(EXTENDED, {**still, **extra})
+        pitch[label] = simulate(scenario).summary()["truth_rms_attitude_error_rad"]
+    assert pitch["vertical"] > 0.01 and pitch["horizontal"] < 0.001 and pitch["no filter"] < 0.001, pitch
+
+
 # -- both runners, the same water -----------------------------------------------------------------------
 @pytest.mark.slow
 def test_uuv_run_flies_the_same_current_and_sensors_as_uuv_simulate(tmp_path):
@@ -230,50 +253,89 @@ def flown():
 
 
 @pytest.mark.slow
-def test_no_estimate_leaves_its_bounds(flown):
-    scenario, run, _ = flown[EXTENDED]
-    lower, upper = (np.array(b) for b in scenario.controller.bounds())
-    assert np.all(run.a_hat >= lower) and np.all(run.a_hat <= upper)
-    assert np.any(np.isclose(run.a_hat[:, :18], 0.0, atol=1e-9) & (np.arange(len(run.a_hat)) > 100)[:, None])  # it did bite
-
-
-@pytest.mark.slow
-def test_the_extended_laws_estimates_stay_bounded(flown):
-    _, run, figures = flown[EXTENDED]
-    assert np.isfinite(run.a_hat).all()
-    assert max(figures["estimate_growth"]) < 1.5, figures["estimate_growth"]  # no growth over the last half
-    assert np.abs(run.a_hat[-1]).max() < 1e4
-
-
-@pytest.mark.slow
 def test_the_unextended_law_is_measurably_worse_on_the_same_seed(flown):
     plain, extended = flown["current_spiral"][2], flown[EXTENDED][2]
     assert plain["truth_rms_position_error_m"] > 3 * extended["truth_rms_position_error_m"]
     assert plain["truth_rms_attitude_error_rad"] > 3 * extended["truth_rms_attitude_error_rad"]
 
 
+UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4, "controller.a_max": [1e4] * 18 + [math.inf] * 4}
+
+
 @pytest.fixture(scope="module")
 def flown_600s():
-    """The clean BGF and the extended law over the issue's 600 s, with the fast kernel (equal to the
+    """The clean BGF, the extended law, and the extended law with its restoring pair unbounded (the
+    default before their bounds), over the issue's 600 s, with the fast kernel (equal to the
     reference to round-off, tests/test_fast_kernel.py; 10x quicker): over 120 s the start
     transient dominates both runs' RMS (clean 0.039 m, 0.010 rad; extended 0.051 m, 0.019 rad: within
-    2x), which says nothing about the water."""
+    2x), which says nothing about the water, and the estimates have not settled."""
     pytest.importorskip("numba")
-    figures = {}
-    for name in ("paper_bgf", EXTENDED):
-        scenario = load_scenario(name, {"run.duration": 600.0, "controller.kernel": "fast"})
-        figures[name] = water.summary(water.from_simulation(simulate(scenario)), scenario)
-    return figures
+    runs = {}
+    for label, name, overrides in (("clean", "paper_bgf", {}), ("extended", EXTENDED, {}),
+                                   ("unbounded", EXTENDED, UNBOUNDED_RESTORING)):
+        scenario = load_scenario(name, {"run.duration": 600.0, "controller.kernel": "fast", **overrides})
+        run = simulate(scenario)
+        runs[label] = (scenario, run, water.summary(water.from_simulation(run), scenario))
+    return runs
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: does not hold (README 'Real water', 600 s with the attitude filter: "
-                   "0.0395 m and 0.0171 rad against the clean BGF's 0.0176 m and 0.0046 rad, 2.2x and 3.7x; with "
-                   "position and velocity perfect 0.023 m and 0.0075 rad, 1.3x and 1.6x)")
+def test_no_estimate_leaves_its_bounds(flown_600s):
+    scenario, run, _ = flown_600s["extended"]
+    lower, upper = (np.array(b) for b in scenario.controller.bounds(scenario.plant.value("W")))
+    assert np.all(run.a_hat >= lower) and np.all(run.a_hat <= upper)
+    late = (np.arange(len(run.a_hat)) > 100)[:, None]
+    assert np.any(np.isclose(run.a_hat[:, :18], 0.0, atol=1e-9) & late)  # it did bite: drag and inertia at 0
+    assert np.any(np.isclose(run.a_hat[:, 19], lower[19], atol=1e-6) & late[:, 0])  # and z_GB W at -0.1 m W
+    assert np.isfinite(run.a_hat).all()
+
+
+@pytest.mark.slow
+def test_the_extended_laws_estimates_stay_bounded(flown_600s):
+    """No monotone growth over the last half (water.summary's `estimate_drifting`: |a_hat - a| rising
+    over ten 30-s windows in a row, not held at a bound). The criterion can fail: the same run with the
+    restoring pair unbounded drifts (z_GB W: -455 at 600 s, its error rising through all ten windows)."""
+    scenario, _, figures = flown_600s["extended"]
+    names = water.parameter_names(scenario)
+    assert not any(figures["estimate_drifting"]), [n for n, d in zip(names, figures["estimate_drifting"]) if d]
+    _, _, unbounded = flown_600s["unbounded"]
+    assert "z_GB·W" in [n for n, d in zip(names, unbounded["estimate_drifting"]) if d]
+    assert unbounded["final_estimate"][19] < -2 * 181.5  # past twice the bound, and going (truth 36)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured: does not hold (README 'Real water', 600 s: 0.0366 m and "
+                   "0.0106 rad against the clean BGF's 0.0176 m and 0.0046 rad, 2.08x and 2.30x; with position and "
+                   "velocity perfect 0.019 m and 0.0069 rad, 1.1x and 1.5x: the position and velocity "
+                   "sensors bound it)")
 def test_the_extended_laws_tracking_stays_within_twice_the_clean_bgf_run(flown_600s):
-    clean, extended = flown_600s["paper_bgf"], flown_600s[EXTENDED]
+    clean, extended = flown_600s["clean"][2], flown_600s["extended"][2]
     assert extended["truth_rms_position_error_m"] <= 2 * clean["truth_rms_position_error_m"]
     assert extended["truth_rms_attitude_error_rad"] <= 2 * clean["truth_rms_attitude_error_rad"]
+
+
+@pytest.mark.slow
+def test_the_navigation_filters_process_noise_is_what_its_model_misses():
+    """current_spiral_extended's [navigation] acceleration_noise is the white-equivalent intensity of
+    the nominal model's error, measured from the truth: per step, the true velocity change minus the
+    model's (v_dot = M^-1 (tau - omega x (M v) - D (v - R^T c)), D = Dl + Dq |v - R^T c|, written here
+    from docs/CONTROL.md, at the true state and current), summed over a position fix period T;
+    sqrt(RMS^2 / T), largest axis (heave: W - B, which the model leaves out)."""
+    from uuv.core.quaternion import Rquat, Smtrx
+    scenario = load_scenario(EXTENDED, {"run.duration": 100.0, "controller.kernel": "fast"})
+    run, nav, h = simulate(scenario), scenario.navigation, scenario.run.dt
+    M, Dl, Dq = (np.array(x) for x in (nav.inertia, nav.linear_drag, nav.quadratic_drag))
+    v, omega = run.true_nu[:-1, :3], run.true_nu[:-1, 3:]
+    water_velocity = v - np.einsum("kji,kj->ki", np.array([Rquat(q) for q in run.true_quat[:-1]]), run.current[:-1])
+    model = (run.tau_applied[:-1, :3] - np.einsum("kij,kj->ki", np.array([Smtrx(w) for w in omega]), M * v)
+             - (Dl + Dq * np.abs(water_velocity)) * water_velocity) / M
+    residual = (run.true_nu[1:, :3] - v - h * model)[500:]  # after the first 5 s
+    period = round(1.0 / scenario.sensors.position.rate / h)
+    summed = residual[:len(residual) // period * period].reshape(-1, period, 3).sum(axis=1)
+    intensity = np.sqrt(np.mean(summed ** 2, axis=0) * scenario.sensors.position.rate)
+    assert intensity[2] == pytest.approx(nav.acceleration_noise, rel=0.1), intensity
+    assert intensity[2] == pytest.approx((20.0 / 265.0) * math.sqrt(0.2), rel=0.1)  # (W - B) / M_Z over T
+    assert np.all(intensity[:2] < 0.1 * intensity[2])
 
 
 def test_the_paper_runs_log_nothing_new_and_keep_their_vector_sizes():
