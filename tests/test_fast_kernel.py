@@ -100,7 +100,7 @@ def branches(series, scenario) -> dict[str, np.ndarray]:
     if c.dead_zone:
         out["dead_zone"] = np.linalg.norm(series["s"], axis=1) <= c.dead_zone
     if c.projection:
-        lower, upper = (np.array(b) for b in c.bounds())
+        lower, upper = (np.array(b) for b in c.bounds(scenario.plant.value("W")))
         out["at_lower"], out["at_upper"] = series["a_hat"] == lower, series["a_hat"] == upper
     return out
 
@@ -222,9 +222,10 @@ VARIANTS = {
     "station_bgf_nav": {"controller.restoring": True, "controller.projection": True},
     "nav_attitude_prediction": {"navigation.attitude_prediction": True, "navigation.attitude_filter": False},
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
+    "vertical_water": {"navigation.vertical_current": True},
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
-               "attitude_filter_alone": "current_spiral_extended"}
+               "attitude_filter_alone": "current_spiral_extended", "vertical_water": "current_spiral_extended"}
 
 
 def random_run(variant, steps=400, seed=1, synced=True):
