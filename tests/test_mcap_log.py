@@ -243,3 +243,39 @@ def test_frame_hook_logs_a_link_s_frames_at_simulation_time(tmp_path):
     assert [r.log_time for r in run.topics["/mavlink/raw"]] == [0, DT_NS, 2 * DT_NS]
     assert b"".join(r.message for r in run.topics["/mavlink/raw"]) == wire.getvalue()
     assert [r.message["header"]["seq"] for r in run.topics["/mavlink/out/HEARTBEAT"]] == [0, 1, 2]
+
+
+@pytest.mark.parametrize("chunk_size", [1, 700, 1 << 20])
+def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size):
+    """`mcap_append.appender` against mcap's `Writer.add_message`: the same messages (channels first
+    seen mid-chunk, log times out of order and repeated, empty and long payloads, chunks closed by
+    size and by flush) give the same file, byte for byte -- records, message indexes, chunk indexes
+    and statistics -- and it reads back to what was added."""
+    import random
+
+    from mcap.writer import CompressionType, Writer
+
+    from uuv.runlog.mcap_append import appender
+
+    rng = random.Random(chunk_size)
+    messages = [(rng.randrange(4), rng.choice([rng.randrange(10**12), 5, 0]), rng.randbytes(rng.choice([0, 3, 900])),
+                 rng.randrange(2**63)) for _ in range(600)]
+    files = {}
+    for how in ("mcap", "packed"):
+        out = io.BytesIO()
+        writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.LZ4)
+        writer.start(library="test")
+        schema = writer.register_schema("s", "jsonschema", b"{}")
+        channels = [writer.register_channel(f"/t{i}", "json", schema) for i in range(4)]
+        add = appender(writer) if how == "packed" else writer.add_message
+        assert (add == writer.add_message) == (how == "mcap")  # mcap 1.6: the packed path is taken
+        for i, (channel, log_time, data, publish_time) in enumerate(messages):
+            add(channels[channel], log_time, data, publish_time)
+            if i % 97 == 0:
+                writer.flush()
+        writer.finish()
+        files[how] = out.getvalue()
+    assert files["packed"] == files["mcap"]
+    read = [(m.channel_id, m.log_time, m.data, m.publish_time)
+            for _, _, m in make_reader(io.BytesIO(files["packed"])).iter_messages(log_time_order=False)]
+    assert sorted(read) == sorted((channels[c], t, d, p) for c, t, d, p in messages)

@@ -50,6 +50,7 @@ from uuv.core.errors import UserError
 from . import foxglove
 from . import live as live_view
 from .mavlink_schema import fields_of, message_fields, message_schema
+from .mcap_append import appender
 from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
@@ -210,6 +211,7 @@ class RunLog:
             raise LogWriteError(f"cannot write the log {self.path}: {e.strerror or e}") from None
         # lz4, not mcap's default zstd: closing a chunk then costs well under a millisecond of the loop
         self._writer = _packed_indexes(Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4))
+        self._append = appender(self._writer)  # add_message's bytes, one packed record (mcap_append.py)
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
@@ -434,7 +436,7 @@ class RunLog:
             self._last_flush = time.monotonic()
 
     def _add(self, channel: int, sim_ns: int, wall_ns: int, data: bytes, every: bool = False) -> None:
-        self._writer.add_message(channel, sim_ns, data, wall_ns)
+        self._append(channel, sim_ns, data, wall_ns)
         self.stats["messages"] += 1
         if self._live is not None and channel in self._live_channels:
             self._live.send(self._live_channels[channel], sim_ns, data, every)
