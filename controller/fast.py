@@ -75,6 +75,23 @@ O_TIME, O_SIGMA, O_SIGMA_DOT, O_SIGMA_DDOT, O_MARGIN, O_SLOWING, O_POS, O_QUAT, 
 O_A_HAT = 64  # then P_norm, forgetting, e1 (6), pos_raw (3), nu_raw (6), navigation_sigma (6) after the n
 
 
+class RowState:
+    """One step's row read by ControllerState's field names (scalars as numpy floats). What the
+    controller process logs and sums each step: building a ControllerState from the row costs a
+    dict of ~26 conversions and a dataclass a step; reading the ~9 fields used costs an index each."""
+
+    __slots__ = ("_row", "_layout")
+
+    def __init__(self, row: np.ndarray, layout: dict):
+        self._row, self._layout = row, layout
+
+    def __getattr__(self, name: str):
+        try:
+            return self._row[self._layout[name]]
+        except KeyError:
+            raise AttributeError(name) from None
+
+
 def row_length(n: int) -> int:
     return O_A_HAT + n + 2 + 6 + 3 + 6 + 6
 
@@ -213,6 +230,10 @@ class FastLaw:
 
     def tau_applied(self) -> np.ndarray:
         return self.row[O_TAU_APP:O_TAU_APP + 6].copy()
+
+    def last_step(self) -> "RowState":
+        """The last step's fields by name over a copy of the row, without building a ControllerState."""
+        return RowState(self.row.copy(), self.layout)
 
     def state(self):
         """The last step as a ControllerState (new arrays: views of a copy of the row)."""

@@ -149,6 +149,11 @@ class Controller:
     def n_parameters(self) -> int:
         return len(self.estimate.a_hat)
 
+    def last_step(self):
+        """The last step's fields by name, the cheapest way per step: the ControllerState (reference
+        kernel: built anyway), or the fast kernel's row read by name (`fast.RowState`, no state built)."""
+        return self.state if self._fast is None else self._fast.last_step()
+
     def row(self) -> np.ndarray:
         """kernel = "fast": a copy of the last step as the kernel wrote it (`fast.row_layout` names it);
         cheaper to keep per step than a ControllerState."""

@@ -31,6 +31,21 @@ from .node import Controller, ControllerInputError
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
 
+def state_message(sim_ns: int, s) -> dict:
+    """`/controller/state` of one step `s` (ControllerState fields by name)."""
+    return {"time": s.time, "sigma": s.sigma, "sigma_dot": s.sigma_dot, "sigma_ddot": s.sigma_ddot,
+            "pos_d": s.pos_desired, "quat_d": s.quat_desired, "pos_dot_d": Rquat(s.quat_desired) @ s.nu_desired[:3],
+            "omega_d": s.nu_desired[3:], "nu_r": s.nu_r, "pos_err": s.pos_error, "quat_err": s.quat_error,
+            "s": s.s, "a_hat": s.a_hat, "P_norm": s.P_norm, "lambda": s.forgetting, "e1": s.e1,
+            "margin": s.margin, "tau": s.tau_requested}
+
+
+def navigation_message(sim_ns: int, s) -> dict:
+    """`/controller/navigation` of one step `s`: the measurement as given against the filter's."""
+    return {"time": s.time, "pos_raw": s.pos_raw, "nu_raw": s.nu_raw, "pos": s.pos, "nu": s.nu,
+            "pos_sigma": s.navigation_sigma[:3], "velocity_sigma": s.navigation_sigma[3:]}
+
+
 @dataclass
 class ControllerTimeouts:
     """Wall-clock limits of the link (s)."""
@@ -188,14 +203,14 @@ class ControllerProcess(LinkedProcess):
             return self._refuse("refused_by_law")
         self._last_usec = t_usec
         if self.controller.finished:
-            self._log_state(self.controller.state)
+            self._log_state(self.controller.last_step())
             return self._disarm()
         if (aborted := self._outside_envelope(t_usec, wrench)) is not None:
-            self._log_state(self.controller.state)
+            self._log_state(self.controller.last_step())
             return aborted
         self._last_command = self._command(t_usec, wrench)
         self._send(self._last_command)
-        self._log_state(self.controller.state)  # after the answer: off the lockstep's critical path
+        self._log_state(self.controller.last_step())  # after the answer: off the lockstep's critical path
         self._report_reference(t_usec)
         return "state"
 
@@ -267,17 +282,14 @@ class ControllerProcess(LinkedProcess):
         self.log.scene(0, np.array(path))
 
     def _log_state(self, s) -> None:
+        """One step's `/controller/state` (and `/controller/navigation`), built by the log when it writes
+        (`state_message`: off the loop, while it waits), the reference pose at 25 Hz, and the tracking
+        figures. `s`: the step's ControllerState, or the fast kernel's row read by name; either is new
+        each step, so the log can keep it unchanged until it writes."""
         sim_ns = self.sim_ns()
-        self.log.publish("/controller/state", {
-            "time": s.time, "sigma": s.sigma, "sigma_dot": s.sigma_dot, "sigma_ddot": s.sigma_ddot,
-            "pos_d": s.pos_desired, "quat_d": s.quat_desired, "pos_dot_d": Rquat(s.quat_desired) @ s.nu_desired[:3],
-            "omega_d": s.nu_desired[3:], "nu_r": s.nu_r, "pos_err": s.pos_error, "quat_err": s.quat_error,
-            "s": s.s, "a_hat": s.a_hat, "P_norm": s.P_norm, "lambda": s.forgetting, "e1": s.e1,
-            "margin": s.margin, "tau": s.tau_requested}, sim_ns)
+        self.log.publish_built("/controller/state", sim_ns, state_message, s)
         if self.controller.navigation is not None:  # raw against filtered (README "Real water")
-            self.log.publish("/controller/navigation", {
-                "time": s.time, "pos_raw": s.pos_raw, "nu_raw": s.nu_raw, "pos": s.pos, "nu": s.nu,
-                "pos_sigma": s.navigation_sigma[:3], "velocity_sigma": s.navigation_sigma[3:]}, sim_ns)
+            self.log.publish_built("/controller/navigation", sim_ns, navigation_message, s)
         if sim_ns >= self._next_pose_ns:  # as the bridge's /vehicle/pose: 25 Hz is plenty for the 3D view
             self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS

@@ -151,6 +151,28 @@ def test_both_logs_hold_every_contract_topic_with_valid_messages(run):
                 assert schema_name == TOPICS[topic].schema_name
 
 
+def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_does(scenario, logs, tmp_path):
+    """kernel = "fast" logs /controller/state from the kernel's row read by name (no ControllerState
+    built): every field of every step as the reference kernel's run logs it (the kernels agree to
+    round-off), and the controller's running tracking figures equal those recomputed from its log."""
+    from uuv.analysis.metrics import tracking
+    from uuv.analysis.runs import load_run
+
+    steps = 301
+    summary = launch(scenario.updated({"controller.kernel": "fast"}), tmp_path, duration=(steps - 1) * 0.01)
+    assert summary["exit_code"] == 0, summary
+    fast = read_run(tmp_path / "controller.mcap").topics["/controller/state"]
+    reference = logs["controller"].topics["/controller/state"][:steps]
+    assert len(fast) == steps and [r.log_time for r in fast] == [r.log_time for r in reference]
+    for ours, theirs in zip(fast, reference):
+        assert ours.message.keys() == theirs.message.keys() == TOPICS["/controller/state"].fields
+        for name, value in theirs.message.items():
+            assert np.allclose(ours.message[name], value, rtol=1e-7, atol=1e-9), (ours.log_time, name)
+    from_log = tracking(load_run(tmp_path))
+    for key in ("rms_position_error_m", "rms_attitude_error_rad", "max_position_error_m", "peak_margin"):
+        assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
+
+
 def test_the_bridge_log_shows_the_reference_it_was_asked_to_follow(logs):
     bridge, controller = logs["bridge"], logs["controller"]
     poses = bridge.topics["/reference/pose"]

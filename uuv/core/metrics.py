@@ -38,57 +38,63 @@ def tracking_summary(*, time, pos_error, attitude_error, tau_requested, tau_appl
 class TrackingFigures:
     """`tracking_summary` of a run fed one step at a time, in memory that does not grow with the run.
 
-    Maxima and minima are kept as running values (exact: max and min do not depend on the order,
-    and np.maximum / np.minimum propagate NaN as np.max / np.min do). The two root-mean-squares
-    need numpy's own summation order to come out bit for bit the same, so the per-step position and
-    attitude errors (16 bytes a step) go to an anonymous temporary file and are summed with
-    `np.mean` at the end: the summary equals `tracking_summary` of the whole arrays exactly.
+    A step is one row of a block buffer (`add` only copies the step in: ~1/3 of the ufunc calls per
+    step it took to keep running maxima, measured side by side); each full block is reduced at once.
+    Maxima and minima are exact whatever the blocking (max and min do not depend on the order, and
+    np.max / np.min propagate NaN over a block as over the whole run), and a row's norm is the same
+    row's norm in any block. The two root-mean-squares need numpy's own summation order to come out
+    bit for bit the same, so the per-step position and attitude errors (16 bytes a step) go to an
+    anonymous temporary file and are summed with `np.mean` at the end: the summary equals
+    `tracking_summary` of the whole arrays exactly.
     """
+
+    _POS, _ATT, _REQUESTED, _APPLIED, _MARGIN, _SIGMA_DOT = slice(0, 3), 3, slice(4, 10), slice(10, 16), 16, 17
 
     def __init__(self, block: int = 4096):
         self.steps = 0
-        self._buffer = np.empty((block, 2))  # `block` steps buffered in memory between writes to the file
+        self._rows = np.empty((block, 18))  # per step: p - p_d, attitude error, tau requested, applied, mu, sigma_dot
         self._filled = 0
         self._file = None
         self._last = None
-        self._peak_requested = self._peak_applied = None
-        self._peak_margin = self._min_sigma_dot = None
+        self._peaks = None  # (peak |requested|, peak |applied|, peak margin, min sigma_dot) of the blocks reduced
 
     def add(self, *, time, pos_error, attitude_error, tau_requested, tau_applied, margin, sigma, sigma_dot,
             a_hat) -> None:
         """One control step (the fields of one ControllerState)."""
-        position = np.linalg.norm(np.asarray(pos_error, dtype=float)[None, :], axis=1)[0]  # the same ufunc path
-        self._buffer[self._filled] = (position, attitude_error)
+        row = self._rows[self._filled]
+        row[self._POS], row[self._ATT], row[self._REQUESTED] = pos_error, attitude_error, tau_requested
+        row[self._APPLIED], row[self._MARGIN], row[self._SIGMA_DOT] = tau_applied, margin, sigma_dot
         self._filled += 1
-        if self._filled == len(self._buffer):
-            self._spill()
-        requested, applied = np.abs(tau_requested), np.abs(tau_applied)
-        if self.steps == 0:
-            self._peak_requested, self._peak_applied = requested, applied
-            self._peak_margin, self._min_sigma_dot = np.float64(margin), np.float64(sigma_dot)
-        else:
-            self._peak_requested = np.maximum(self._peak_requested, requested)
-            self._peak_applied = np.maximum(self._peak_applied, applied)
-            self._peak_margin = np.maximum(self._peak_margin, margin)
-            self._min_sigma_dot = np.minimum(self._min_sigma_dot, sigma_dot)
+        if self._filled == len(self._rows):
+            self._reduce()
         self._last = (time, sigma, np.array(a_hat, dtype=float))
         self.steps += 1
 
-    def _spill(self) -> None:
+    def _reduce(self) -> None:
+        """The block's rows into the running peaks and the error file; the block is empty after."""
+        rows = self._rows[:self._filled]
+        if not len(rows):
+            return
+        peaks = (np.abs(rows[:, self._REQUESTED]).max(axis=0), np.abs(rows[:, self._APPLIED]).max(axis=0),
+                 np.max(rows[:, self._MARGIN]), np.min(rows[:, self._SIGMA_DOT]))
+        if self._peaks is not None:
+            combine = (np.maximum, np.maximum, np.maximum, np.minimum)
+            peaks = tuple(f(before, now) for f, before, now in zip(combine, self._peaks, peaks))
+        self._peaks = peaks
+        errors = np.column_stack((np.linalg.norm(rows[:, self._POS], axis=1), rows[:, self._ATT]))
         if self._file is None:
             import tempfile
             self._file = tempfile.TemporaryFile(prefix="uuv-tracking-")
-        self._file.write(self._buffer[:self._filled].tobytes())
+        self._file.write(errors.tobytes())
         self._filled = 0
 
     def _errors(self) -> np.ndarray:
-        """Every step's (position error, attitude error), in order."""
-        rows = [self._buffer[:self._filled]]
-        if self._file is not None:
-            self._file.seek(0)
-            rows.insert(0, np.frombuffer(self._file.read(), dtype=float).reshape(-1, 2))
-            self._file.seek(0, 2)
-        return np.concatenate(rows)
+        """Every step's (position error, attitude error), in order (the block so far reduced first)."""
+        self._reduce()
+        self._file.seek(0)
+        errors = np.frombuffer(self._file.read(), dtype=float).reshape(-1, 2)
+        self._file.seek(0, 2)
+        return errors
 
     def summary(self) -> dict:
         """The figures of `tracking_summary`, in its order."""
@@ -105,10 +111,10 @@ class TrackingFigures:
             "rms_attitude_error_rad": float(np.sqrt(np.mean(attitude**2))),
             "max_position_error_m": float(position.max()),
             "max_attitude_error_rad": float(np.max(attitude)),
-            "peak_requested_wrench": self._peak_requested.tolist(),
-            "peak_applied_wrench": self._peak_applied.tolist(),
-            "peak_margin": float(self._peak_margin),
-            "min_sigma_dot": float(self._min_sigma_dot),
+            "peak_requested_wrench": self._peaks[0].tolist(),
+            "peak_applied_wrench": self._peaks[1].tolist(),
+            "peak_margin": float(self._peaks[2]),
+            "min_sigma_dot": float(self._peaks[3]),
             "final_parameter_estimate": self._last[2].tolist(),
         }
 

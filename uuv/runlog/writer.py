@@ -361,6 +361,15 @@ class RunLog:
         TOPICS[topic].check(message)
         self._put(self._publish, sim_ns, (topic, {k: _frozen(v) for k, v in message.items()}))
 
+    def publish_built(self, topic: str, sim_ns: int, build: Callable[..., Mapping], *args) -> None:
+        """A message on a topic of `log_topics.TOPICS` made by `build(sim_ns, *args)` when it is written,
+        not at the call: the caller pays for a queue entry only (in idle mode the message is built while
+        its loop waits). `args` are not copied: they must not change after the call. The message's
+        fields are checked when it is built."""
+        if topic not in TOPICS:
+            raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
+        self._put(self._build, sim_ns, (topic, build, args))
+
     def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
         """The vehicle pose (NED, body-to-NED quaternion w, x, y, z) to `/vehicle/pose` and `/tf`
         (`ned -> base_link`); the static `map -> ned` goes to `/tf` once per simulated second."""
@@ -524,7 +533,9 @@ class RunLog:
 
     def _build(self, sim_ns, wall_ns, payload) -> None:
         topic, builder, args = payload
-        self._publish(sim_ns, wall_ns, (topic, builder(sim_ns, *args)))
+        message = builder(sim_ns, *args)
+        TOPICS[topic].check(message)
+        self._publish(sim_ns, wall_ns, (topic, message))
 
     def _write_vehicle_pose(self, sim_ns, wall_ns, payload) -> None:
         pos, quat = payload
