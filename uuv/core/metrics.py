@@ -38,8 +38,9 @@ def tracking_summary(*, time, pos_error, attitude_error, tau_requested, tau_appl
 class TrackingFigures:
     """`tracking_summary` of a run fed one step at a time, in memory that does not grow with the run.
 
-    A step is one row of a block buffer (`add` only copies the step in: ~1/3 of the ufunc calls per
-    step it took to keep running maxima, measured side by side); each full block is reduced at once.
+    A step is one row of a block buffer, and each full block is reduced at once: `add` only copies
+    the step in (3.7-4.7 us a step against 10.7-16 us with running maxima per step, side by side at
+    a load average of 6).
     Maxima and minima are exact whatever the blocking (max and min do not depend on the order, and
     np.max / np.min propagate NaN over a block as over the whole run), and a row's norm is the same
     row's norm in any block. The two root-mean-squares need numpy's own summation order to come out
