@@ -490,18 +490,23 @@ class RunLog:
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
         self._add(self._channels[("raw", direction)], sim_ns, wall_ns, frame)
-        copy = self._copy(msg, frame)
+        copy = self._copy(msg, frame, decoded=direction == "in")
         if copy is not None:
             cls, fields = copy
             self._add(self._mavlink_channel(direction, cls), sim_ns, wall_ns, encode_json(fields))
 
-    def _copy(self, msg, frame: bytes):
+    def _copy(self, msg, frame: bytes, decoded: bool = False):
         """(class, fields) of a frame's decoded copy, or None (raw only). The lockstep pair is read
         straight from the frame (`lean.unpacked`: ~3 us, where decoding and `message_fields` cost
-        ~15 us for an ODOMETRY); every other frame through its message (decoded here if not given)."""
+        ~15 us for an ODOMETRY), or, `decoded` (a received frame, its message what the link decoded
+        from it), from the message's fields, which are the frame's values as unpacked; every other
+        frame through its message (decoded here if not given)."""
         if self._lean is None:
             self._lean = self._dialect == "pymavlink.dialects.v20.ardupilotmega" and importlib.import_module(
                 "uuv.mavlink.lean")
+        if self._lean and decoded and type(msg) in self._lean.LEAN:
+            cls = type(msg)
+            return cls, fields_of(cls, frame, [getattr(msg, name) for name in cls.fieldnames])
         if self._lean and (msg is None or type(msg) in self._lean.LEAN):
             try:
                 unpacked = self._lean.unpacked(frame)
