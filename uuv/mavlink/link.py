@@ -417,13 +417,14 @@ class Link:
         return frame
 
     def receive(self, timeout: float = 0.0) -> list:
-        if timeout > 0:
-            self._wait(timeout)
+        quiet = self._wait(timeout) if timeout > 0 else False
         messages, transport = [], self.transport
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
                 break
             self._take(data, messages)
+        if quiet:
+            return messages  # nobody else had written: no read that can only fail (~3 us a step, both ends)
         budget = min(BUDGET, self._strangers_allowed()) if transport.isolated else BUDGET
         for i in range(budget):
             if i and transport.peer_waiting():
@@ -476,14 +477,15 @@ class Link:
         last count read; None where the system does not say (not Linux; tcp and serial links)."""
         return self.transport.kernel_dropped
 
-    def _wait(self, timeout: float) -> None:
+    def _wait(self, timeout: float) -> bool:
         """Until data arrives or `timeout` passes: the owner's idle work first, then a short spin,
         then sleep. The spin keeps a lockstep peer's answer from paying for a wake-up: on this
         kind of VM a cross-CPU wake-up costs ~40 us and leaves the caches cold. Each idle turn of
         the spin yields the core (`sched_yield`): on a machine with more runnable processes than
         cores, the peer (or anyone) waiting for this core runs first, so the spin never holds off
         the answer it waits for. When only strangers are waiting (a flood), a little idle work
-        still gets done, so the log keeps up."""
+        still gets done, so the log keeps up. Returns True when the peer has a queue of its own and
+        the others' queue was watched and found empty: the caller need not try it."""
         now = time.monotonic()
         deadline, spin_until = now + timeout, now + min(timeout, SPIN_S)
         fds = self.transport.readers()
@@ -495,13 +497,16 @@ class Link:
             now = time.monotonic()
             if now >= spin_until:
                 if deadline > now:
-                    select.select(fds, [], [], deadline - now)
-                return
+                    ready = select.select(fds, [], [], deadline - now)[0]
+                break
             os.sched_yield()
-        if self.on_idle is not None and self.transport.isolated and ready == [self.transport.sock]:
-            for _ in range(IDLE_UNDER_LOAD):
-                if not self.on_idle():
-                    break
+        else:
+            if self.on_idle is not None and self.transport.isolated and ready == [self.transport.sock]:
+                for _ in range(IDLE_UNDER_LOAD):
+                    if not self.on_idle():
+                        break
+        others = self.transport.sock if self.transport.isolated else None
+        return others is not None and others in fds and others not in ready
 
     @property
     def local_url(self) -> str:
