@@ -38,7 +38,6 @@ from collections import Counter
 import numpy as np
 
 from fmu_src.variables import (
-    OUT_EULER,
     OUT_NU,
     OUT_NU_DOT,
     OUT_POS,
@@ -57,7 +56,7 @@ from uuv.runlog.topics import POSE_PERIOD_NS
 
 from .json_physics import DEFAULT_PORT, PacketError, decode_servo_packet, state_json
 from .plant import PlantError, plant_from_scenario
-from .vehicle import COUNTERS_PERIOD_NS, VehicleTimeouts
+from .vehicle import COUNTERS_PERIOD_NS, VehicleTimeouts, plant_state_message
 
 DEFAULT_URL = f"udpin:127.0.0.1:{DEFAULT_PORT}"
 NED_VELOCITY = ("der(pos_N)", "der(pos_E)", "der(pos_D)")
@@ -351,9 +350,8 @@ class SitlJsonVehicle(LinkedProcess):
     def _publish_state(self) -> None:
         """This step's ground truth, as the other profiles log it (log time, not plant time)."""
         out, sim_ns = self.plant.outputs, self.sim_ns()
-        self.log.publish("/plant/state", {"time": self.log_time(), "pos": out[OUT_POS], "quat": out[OUT_QUAT],
-                                          "nu": out[OUT_NU], "nu_dot": out[OUT_NU_DOT], "euler": out[OUT_EULER],
-                                          "current": self.current, "error_code": self.plant.error_code}, sim_ns)
+        self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.log_time(), out.copy(), self.current,
+                               self.plant.error_code)
         if sim_ns >= self._next_pose_ns:
             self.log.vehicle_pose(sim_ns, out[OUT_POS], out[OUT_QUAT])
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS

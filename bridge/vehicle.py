@@ -56,6 +56,12 @@ MAX_RESEND_INTERVAL = 0.5  # s wall
 DISARMED = "disarmed"  # the controller ended the run
 
 
+def plant_state_message(sim_ns: int, time: float, outputs: np.ndarray, current: list, error_code: int) -> dict:
+    """`/plant/state` of one step from a copy of the FMU's outputs."""
+    return {"time": time, "pos": outputs[OUT_POS], "quat": outputs[OUT_QUAT], "nu": outputs[OUT_NU],
+            "nu_dot": outputs[OUT_NU_DOT], "euler": outputs[OUT_EULER], "current": current, "error_code": error_code}
+
+
 @dataclass(frozen=True)
 class Command:
     time_usec: int
@@ -224,10 +230,8 @@ class SimVehicle(LinkedProcess):
         if self._wrench_log is not None:  # the last step's, logged after the new state is out
             self.log.publish("/plant/wrench", *self._wrench_log)
             self._wrench_log = None
-        self.log.publish("/plant/state", {"time": self.k * self.dt, "pos": pos, "quat": quat, "nu": nu,
-                                          "nu_dot": out[OUT_NU_DOT], "euler": out[OUT_EULER],
-                                          "current": self.current, "error_code": self.plant.error_code},
-                         sim_ns)
+        self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, out.copy(), self.current,
+                               self.plant.error_code)  # one copy of the outputs now, the message while waiting
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
             self.log.vehicle_pose(sim_ns, pos, quat)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
