@@ -122,8 +122,10 @@ def _frames(seed: int) -> list[bytes]:
     rng = random.Random(seed)
     mav, _ = _twins(seed)
     state, full_scale = _state(rng), np.ones(6) * 100
+    report = wire.reference_report(rng.randrange(2**32) * 1000, state[0], state[2][:3], state[1], state[2][3:])
     return [lean.odometry(rng.randrange(2**40), *state).pack(mav),
-            lean.actuator_controls(rng.randrange(2**40), _wrench(rng, full_scale), full_scale).pack(mav)]
+            lean.actuator_controls(rng.randrange(2**40), _wrench(rng, full_scale), full_scale).pack(mav),
+            *(_sent(mav, message) for message in report)]  # the reference report, packed by pymavlink
 
 
 def _damaged(frame: bytes, rng: random.Random) -> bytes:

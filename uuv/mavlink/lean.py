@@ -9,7 +9,9 @@ of SHA-256(key + frame up to the timestamp)), and they advance the sender's `MAV
 sequence number and signing timestamp) exactly as `MAVLink.send` does, so lean and pymavlink frames
 mix on one link. Parsing refuses what `MAVLink.decode` refuses, with its error text (which
 `link._reason` maps to the counters), and returns the message object `decode` would have made.
-Every other message, and MAVLink 1 frames, stay on pymavlink's path.
+The controller's reference report (POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET, 10 Hz) is parsed
+the same way (it is packed by pymavlink). Every other message, and MAVLink 1 frames, stay on
+pymavlink's path.
 """
 
 import hashlib
@@ -25,7 +27,10 @@ from . import wire
 MAGIC_V2 = 0xFD
 HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bits)
 SIGNATURE_LEN = 13
-LEAN = (mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message)
+LEAN = (mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message,
+        # parsed here too: the controller's 10-Hz reference report (`wire.reference_report`), which cost
+        # the bridge pymavlink's decode ahead of the command it came with (48-55 -> 19-32 us each, loaded)
+        mavlink.MAVLink_position_target_local_ned_message, mavlink.MAVLink_attitude_target_message)
 _ODOMETRY_HEAD = struct.Struct("<Q13f")  # time_usec, x y z, q[4], vx vy vz, p q r
 _ODOMETRY_TAIL = struct.pack("<21f21fBBBBb", *wire.NAN_COVARIANCE, *wire.NAN_COVARIANCE, mavlink.MAV_FRAME_LOCAL_NED,
                              mavlink.MAV_FRAME_BODY_FRD, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
@@ -108,8 +113,8 @@ _LAYOUTS = {cls.id: (cls, cls.unpacker, cls.unpacker.size, bytes((cls.crc_extra,
 
 
 def _parsed(frame: bytes):
-    """(layout, unpacked payload, CRC, signature length) of a whole MAVLink 2 frame of the lockstep
-    pair, with `MAVLink.decode`'s checks (MAVError where it raises one), or None for any other frame."""
+    """(layout, unpacked payload, CRC, signature length) of a whole MAVLink 2 frame of a class in
+    LEAN, with `MAVLink.decode`'s checks (MAVError where it raises one), or None for any other frame."""
     if frame[0] != MAGIC_V2 or len(frame) < 12:
         return None
     msgid = frame[7] | frame[8] << 8 | frame[9] << 16
@@ -151,7 +156,7 @@ def _arguments(fields, values) -> list:
 
 def decode(frame: bytes):
     """The message `MAVLink(None).decode(bytearray(frame))` returns for a whole MAVLink 2 frame of
-    the lockstep pair (MAVError where it raises one), or None for any other frame."""
+    a class in LEAN (MAVError where it raises one), or None for any other frame."""
     parsed = _parsed(frame)
     if parsed is None:
         return None
