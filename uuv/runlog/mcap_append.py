@@ -37,6 +37,7 @@ class _PackedMessageIndex(MessageIndex):
         stream.write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * len(records), self.channel_id, 16 * len(records)))
         stream.write(struct.pack(f"<{2 * len(records)}Q", *chain.from_iterable(records)))
 
+
 Append = Callable[[int, int, bytes, int], None]  # (channel id, log time, data, publish time)
 
 
