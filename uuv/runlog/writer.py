@@ -50,6 +50,7 @@ from uuv.core.errors import UserError
 from . import foxglove
 from . import live as live_view
 from .mavlink_schema import fields_of, message_fields, message_schema
+from .mcap_append import appender
 from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
@@ -210,6 +211,7 @@ class RunLog:
             raise LogWriteError(f"cannot write the log {self.path}: {e.strerror or e}") from None
         # lz4, not mcap's default zstd: closing a chunk then costs well under a millisecond of the loop
         self._writer = _packed_indexes(Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4))
+        self._append = appender(self._writer)  # add_message's bytes, one packed record (mcap_append.py)
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
@@ -359,6 +361,15 @@ class RunLog:
         TOPICS[topic].check(message)
         self._put(self._publish, sim_ns, (topic, {k: _frozen(v) for k, v in message.items()}))
 
+    def publish_built(self, topic: str, sim_ns: int, build: Callable[..., Mapping], *args) -> None:
+        """A message on a topic of `log_topics.TOPICS` made by `build(sim_ns, *args)` when it is written,
+        not at the call: the caller pays for a queue entry only (in idle mode the message is built while
+        its loop waits). `args` are not copied: they must not change after the call. The message's
+        fields are checked when it is built."""
+        if topic not in TOPICS:
+            raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
+        self._put(self._build, sim_ns, (topic, build, args))
+
     def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
         """The vehicle pose (NED, body-to-NED quaternion w, x, y, z) to `/vehicle/pose` and `/tf`
         (`ned -> base_link`); the static `map -> ned` goes to `/tf` once per simulated second."""
@@ -434,7 +445,7 @@ class RunLog:
             self._last_flush = time.monotonic()
 
     def _add(self, channel: int, sim_ns: int, wall_ns: int, data: bytes, every: bool = False) -> None:
-        self._writer.add_message(channel, sim_ns, data, wall_ns)
+        self._append(channel, sim_ns, data, wall_ns)
         self.stats["messages"] += 1
         if self._live is not None and channel in self._live_channels:
             self._live.send(self._live_channels[channel], sim_ns, data, every)
@@ -479,18 +490,23 @@ class RunLog:
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
         self._add(self._channels[("raw", direction)], sim_ns, wall_ns, frame)
-        copy = self._copy(msg, frame)
+        copy = self._copy(msg, frame, decoded=direction == "in")
         if copy is not None:
             cls, fields = copy
             self._add(self._mavlink_channel(direction, cls), sim_ns, wall_ns, encode_json(fields))
 
-    def _copy(self, msg, frame: bytes):
+    def _copy(self, msg, frame: bytes, decoded: bool = False):
         """(class, fields) of a frame's decoded copy, or None (raw only). The lockstep pair is read
         straight from the frame (`lean.unpacked`: ~3 us, where decoding and `message_fields` cost
-        ~15 us for an ODOMETRY); every other frame through its message (decoded here if not given)."""
+        ~15 us for an ODOMETRY), or, `decoded` (a received frame, its message what the link decoded
+        from it), from the message's fields, which are the frame's values as unpacked; every other
+        frame through its message (decoded here if not given)."""
         if self._lean is None:
             self._lean = self._dialect == "pymavlink.dialects.v20.ardupilotmega" and importlib.import_module(
                 "uuv.mavlink.lean")
+        if self._lean and decoded and type(msg) in self._lean.LEAN:
+            cls = type(msg)
+            return cls, fields_of(cls, frame, [getattr(msg, name) for name in cls.fieldnames])
         if self._lean and (msg is None or type(msg) in self._lean.LEAN):
             try:
                 unpacked = self._lean.unpacked(frame)
@@ -522,7 +538,9 @@ class RunLog:
 
     def _build(self, sim_ns, wall_ns, payload) -> None:
         topic, builder, args = payload
-        self._publish(sim_ns, wall_ns, (topic, builder(sim_ns, *args)))
+        message = builder(sim_ns, *args)
+        TOPICS[topic].check(message)
+        self._publish(sim_ns, wall_ns, (topic, message))
 
     def _write_vehicle_pose(self, sim_ns, wall_ns, payload) -> None:
         pos, quat = payload
