@@ -272,3 +272,15 @@ def test_real_time_mode_paces_the_run_to_the_wall_clock(tmp_path):
     flown = json.loads((tmp_path / "bridge_summary.json").read_text())["sim_time_s"]  # 2 s and the steps to the disarm
     assert summary["real_time_factor"] == pytest.approx(flown / summary["loop_wall_s"])
     assert summary["step_lateness_ms"]["median"] is not None  # measured (its size: a benchmark's business)
+
+
+@pytest.mark.slow
+def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(scenario, tmp_path, monkeypatch):
+    """The controller compiles the fast kernel before it attaches: 10-20 s quiet, 73-78 s measured at a
+    load average of 5-10, when the bridge's standalone 30-s wait for its HEARTBEAT ran out ("no
+    controller", exit 4). Under `uuv run` the bridge waits as long as the launcher's controller lives."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # cold: nothing compiled yet
+    summary = launch(scenario.updated({"controller.kernel": "fast"}), tmp_path / "run", duration=0.5)
+    assert summary["exit_code"] == 0, summary
+    assert any((tmp_path / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
+    assert summary["outcome"] == {"bridge": "complete", "controller": "complete"}

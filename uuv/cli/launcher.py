@@ -23,6 +23,11 @@ from uuv.mavlink.wire import CONNECTED, LISTENING
 from uuv.scenario import Scenario, ScenarioError, load_scenario
 
 GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
+# The bridge's wait for the controller's first HEARTBEAT under `uuv run`. The standalone 30 s is too
+# short for a controller that first compiles the fast kernel into a cold cache (measured: 73-78 s at a
+# load average of 5-10 on 2 cores, 10-20 s quiet); here the launcher watches the controller, and stops
+# the bridge within FAILED_GRACE_S of it ending, so the bridge may wait as long as the controller lives.
+BRIDGE_CONNECT_TIMEOUT_S = 600.0
 FAILED_GRACE_S = 10.0
 
 
@@ -68,7 +73,7 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
     with _Children() as children:
         bridge = children.start("bridge", _uuv(
             "bridge", *common, "--mavlink", "udpin:127.0.0.1:0", "--log", files["bridge"], "--summary",
-            summaries["bridge"], *(["--realtime", "--rate", rate] if realtime else []), *bridge_args), signing_key)
+            summaries["bridge"], "--connect-timeout", BRIDGE_CONNECT_TIMEOUT_S, *(["--realtime", "--rate", rate] if realtime else []), *bridge_args), signing_key)
         bridge_url = _wait_until_listening(bridge, children)
         if bridge_url is not None and children.signal is None:
             controller = children.start("controller", _uuv(
