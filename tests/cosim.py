@@ -80,17 +80,18 @@ class Processes:
     either one, or inject datagrams while they run."""
 
     def __init__(self, out: Path, scenario: str, duration: float, bridge_args=(), controller_args=(),
-                 via=None, router=None):
+                 via=None, router=None, controller_env=None):
         """`via(port) -> port`: put something (a lossy proxy) between the controller and the bridge.
         `router(bridge_port, controller_port)`: the same for something that dials both ends (MAVProxy):
         the controller then listens on a port of its choosing too. No port is ever guessed: each
-        process binds port 0 and says which port it got."""
+        process binds port 0 and says which port it got. `controller_env`: the controller's environment
+        (default: this one)."""
         self.out, self.common = out, ["--scenario", scenario, "--duration", duration]
         self.bridge = subprocess.Popen(uuv("bridge", *self.common, "--mavlink", "udpin:127.0.0.1:0", "--log",
                                            out / "bridge.mcap", "--summary", out / "bridge_summary.json",
                                            *bridge_args), stdout=subprocess.PIPE, text=True)
         self.port = announced_port(self.bridge, LISTENING)
-        self.controller_args, self.via, self.router = controller_args, via, router
+        self.controller_args, self.via, self.router, self.controller_env = controller_args, via, router, controller_env
         self.controller = self.start_controller()
 
     def start_controller(self, log_name: str = "controller") -> subprocess.Popen:
@@ -101,7 +102,7 @@ class Processes:
         controller = subprocess.Popen(uuv("controller", *self.common, "--mavlink", url,
                                           "--log", self.out / f"{log_name}.mcap", "--summary",
                                           self.out / f"{log_name}_summary.json", *self.controller_args),
-                                      stdout=subprocess.PIPE, text=True)
+                                      stdout=subprocess.PIPE, text=True, env=self.controller_env)
         self.controller_port = announced_port(controller, CONNECTED)
         if self.router:
             self.router(self.port, self.controller_port)

@@ -14,6 +14,14 @@ is bounded (`max_queue` entries): when it is full the caller blocks until the wr
 nothing is ever dropped; the waits are counted (`stats`, and the `log_stats` metadata record at
 close). Every access to the mcap Writer is on that one thread.
 
+Why the idle mode's queue is short (IDLE_MAX_QUEUE): what a queue once held stays resident after it
+drains (Python's allocator and glibc's heap keep the pages), so the deepest backlog of a run is memory
+the process keeps. A lockstep controller whose log work outpaces its idle time queued up to 4096
+entries (~1 KB each, a decoded message or a state dict): RSS grew x1.057 from 10 s to 50 s of a 60-s
+run with every allocation traced (PYTHONTRACEMALLOC=1, a backlog of 985); a loaded machine does the same
+by chance. Its normal backlog is 15-40 entries; at 64 the caller writes the oldest entry itself, one
+for one, so the work it owes is paid as it goes and the backlog holds at most ~64 KB.
+
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
 schema and channel records in the open chunk, and writes no chunk without a message: the log writes
@@ -54,6 +62,7 @@ from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
 BURST, BURST_PAUSE, IDLE_PAUSE = 8, 50e-6, 1e-3  # entries, s, s: see RunLog._drain
+MAX_QUEUE, IDLE_MAX_QUEUE = 4096, 64  # entries: the writer thread's queue, the idle mode's (see above)
 DIRECTIONS = ("in", "out")
 _OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
 
@@ -177,12 +186,14 @@ class RunLog:
     whenever it would otherwise wait (the lockstep processes do, from `Link.receive`). That keeps the
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
+    `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
+    thread, IDLE_MAX_QUEUE in idle mode: see the module's docstring).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
                  mavlink_version: int = 2, link: Mapping[str, str] | None = None,
                  mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
-                 flush_interval: float = 0.25, max_queue: int = 4096, background: bool | str = True,
+                 flush_interval: float = 0.25, max_queue: int | None = None, background: bool | str = True,
                  live=None):
         if background not in (True, False, "idle"):
             raise ValueError(f"background must be True, False or 'idle', not {background!r}")
@@ -195,7 +206,7 @@ class RunLog:
         self._dialect, self._decoder = f"pymavlink.dialects.v{mavlink_version}0.{dialect}", None
         self._lean = None  # uuv.mavlink.lean once a frame is logged (ardupilotmega v2), else False
         self.flush_interval = flush_interval
-        self._max_queue = max_queue
+        self._max_queue = max_queue or (IDLE_MAX_QUEUE if background == "idle" else MAX_QUEUE)
         self._queue: collections.deque = collections.deque()
         self._stopped = False  # closing, closed or failed: refuse new messages
         self._error: BaseException | None = None
@@ -322,17 +333,15 @@ class RunLog:
         return bool(self._queue)
 
     def _wait_for_room(self) -> None:
-        """Block (never drop) until the writer has drained a quarter of the queue (in idle mode, the
-        caller drains it)."""
+        """Block (never drop) until there is room: in idle mode the caller writes the oldest entry
+        (one for one: the backlog stays at its bound, the loop pays ~10-15 us a call instead of a
+        burst); the writer thread is waited for until it has drained a quarter of the queue."""
         start = time.perf_counter()
         self.stats["queue_waits"] += 1
-        while len(self._queue) > self._max_queue * 3 // 4:
-            if self._idle:
-                self._work_raw()
-            elif self._thread.is_alive():
-                time.sleep(0.0005)
-            else:
-                break
+        if self._idle:
+            self._work_raw()
+        while len(self._queue) > self._max_queue * 3 // 4 and self._thread is not None and self._thread.is_alive():
+            time.sleep(0.0005)
         self.stats["queue_wait_s"] += time.perf_counter() - start
 
     def mavlink(self, direction: str, msg, sim_ns: int, frame: bytes | None = None) -> None:
