@@ -1,6 +1,7 @@
 """A full disk under `--out` (issue 11, item 9): one clear line (from `uuv run`, for all the processes
 that hit it), no traceback, no empty or half summary, logs readable up to what fit, exit 2."""
 
+import errno
 import subprocess
 
 import pytest
@@ -61,3 +62,37 @@ def test_a_full_disk_for_a_lone_process_is_one_line_and_exit_2(small_disk):
     assert "Traceback" not in result.stderr and len(result.stderr.splitlines()) == 1, result.stderr
     assert "No space left on device" in result.stderr
     assert not (small_disk / "bridge_summary.json").exists()
+
+
+def _fill(disk):
+    """Every byte of the disk taken (a filler written until ENOSPC)."""
+    with open(disk / "filler", "wb", buffering=0) as filler:
+        try:
+            while True:
+                filler.write(b"\0" * 4096)
+        except OSError as e:
+            assert e.errno == errno.ENOSPC, e
+
+
+def test_a_disk_full_before_the_logs_start_leaves_no_empty_file(small_disk):
+    _fill(small_disk)
+    out = small_disk / "run"
+    result = subprocess.run(uuv("run", "paper_bgf", "--duration", "2", "--out", out), capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 2, result
+    assert "Traceback" not in result.stderr and len(result.stderr.splitlines()) == 1, result.stderr
+    assert result.stderr.startswith(f"uuv run: error: cannot write to {out}: No space left on device"), result.stderr
+    assert "bridge.mcap 0 bytes" in result.stderr, result.stderr  # the line as when the disk fills in flight
+    assert [path.name for path in out.iterdir() if path.stat().st_size == 0] == []  # before: a 0-byte bridge.mcap
+
+
+def test_a_lone_process_whose_log_cannot_start_says_so_and_leaves_no_file(small_disk):
+    _fill(small_disk)
+    log = small_disk / "bridge.mcap"
+    result = subprocess.run(uuv("bridge", "--scenario", "paper_bgf", "--log", log, "--summary",
+                                small_disk / "bridge_summary.json", "--connect-timeout", "1"),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 2, result
+    assert result.stderr.strip() == (f"uuv bridge: error: cannot write the log {log}: No space left on device; "
+                                     "the log could not start, no file is left"), result.stderr
+    assert sorted(path.name for path in small_disk.iterdir()) == ["filler"]

@@ -224,7 +224,7 @@ class RunLog:
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
-            self._write_failed(e)
+            self._write_failed(e, started=False)
             self._raise_write_error()
         self._thread = None
         self._idle = background == "idle"
@@ -263,17 +263,20 @@ class RunLog:
         self._last_flush = time.monotonic()
 
     # -- a file that cannot be written ----------------------------------------------------------------
-    def _write_failed(self, error: OSError) -> None:
+    def _write_failed(self, error: OSError, started: bool = True) -> None:
         """Stop writing for good after `error`: drop the queue, close the file as it is (torn: it
-        holds every record written before)."""
+        holds every record written before). A log that could not start (its header, channels and
+        first record, flushed at open) is removed: that file is empty or a stub no reader opens,
+        and a disk too full to start a log left a 0-byte one beside the run's other files."""
         if self._write_error is None:
             try:
                 written = f" after {self.path.stat().st_size} bytes"
             except OSError:
                 written = ""
-            self._write_error = LogWriteError(
-                f"cannot write the log {self.path}: {error.strerror or error}{written}; the file holds the run up "
-                "to there (read it as it is, or `uuv log repair` it)")
+            kept = ("the file holds the run up to there (read it as it is, or `uuv log repair` it)" if started
+                    else "the log could not start, no file is left")
+            self._write_error = LogWriteError(f"cannot write the log {self.path}: {error.strerror or error}"
+                                              f"{written if started else ''}; {kept}")
             self._write_error.__cause__ = error
         self._stopped = True
         self._queue.clear()
@@ -281,6 +284,8 @@ class RunLog:
             self._file.close()
         except OSError:  # what is still buffered cannot be written either
             pass
+        if not started:
+            self.path.unlink(missing_ok=True)
 
     def _raise_write_error(self) -> None:
         if self._write_error is not None and not self._write_error_raised:
