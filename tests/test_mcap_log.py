@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.runlog.reader import read_run
 from uuv.runlog.topics import TOPICS
-from uuv.runlog.writer import RunLog, RunLogError
+from uuv.runlog.writer import IDLE_MAX_QUEUE, RunLog, RunLogError
 
 STEPS = 40
 DT_NS = 10_000_000
@@ -199,6 +199,19 @@ def test_a_full_queue_blocks_the_caller_and_loses_nothing(tmp_path):
     assert log.stats["queue_waits"] > 0
     counts = [r.message["n"] for r in read_run(tmp_path / "small.mcap").topics["/counters"]]
     assert counts == list(range(2000))
+
+
+def test_an_idle_log_whose_owner_never_idles_holds_its_bound_and_loses_nothing(tmp_path):
+    # issue 11 item 8: a loop whose log work outpaces its idle time kept up to 4096 entries queued
+    depths = []
+    with RunLog(tmp_path / "idle.mcap", "controller", background="idle") as log:
+        for n in range(1000):  # work() never called: the caller alone writes, one entry per entry beyond the bound
+            log.publish("/counters", {"n": n}, n)
+            depths.append(log.backlog)
+    assert max(depths) == IDLE_MAX_QUEUE and log.stats["max_backlog"] == IDLE_MAX_QUEUE
+    assert log.stats["queue_waits"] == 1000 - IDLE_MAX_QUEUE  # one wait (one entry written) per entry beyond
+    counts = [r.message["n"] for r in read_run(tmp_path / "idle.mcap").topics["/counters"]]
+    assert counts == list(range(1000))
 
 
 def test_wrong_fields_unknown_topics_and_closed_logs_are_refused(tmp_path):

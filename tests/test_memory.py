@@ -1,20 +1,18 @@
 """Memory stays flat over a long lockstep run (issue 11, item 8): hardware-in-the-loop runs last hours.
 
-Measured on real processes: the RSS of each child of `uuv run` once warmed up (10 s flown) and again
-late in the flight (50 s of 60), as a ratio; the run's last moments (the summary, the log's index)
-are left out: they cost ~1 MB once, not per step. tracemalloc snapshots diffed over a 100-s run
-found the controller's growth: its two 20 000-sample timing reservoirs, lists growing 32 B a sample
-(x1.0076 over this test's window before, 57.53 -> 57.97 MB; x1.0004 now, 57.43 -> 57.45 MB).
-The bridge still grows until 200 s by design: its /scene path (at most 2000 points) and the /scene
-message built from it (0.43 KB a point while it is encoded, 870 KB at 2000 points): x1.0047 now,
-x1.0076 before.
+Measured on real processes (`uuv bridge` and `uuv controller` over UDP): the RSS of each once warmed
+up (8 s flown) and again late in the flight (34 s of 40), as a ratio; the run's last moments (the
+summary, the log's index) are left out: they cost ~1 MB once, not per step. Earlier tracemalloc diffs
+found the controller's timing reservoirs growing 32 B a sample (x1.0076 from 10 s to 50 s, bounded
+since) and the bridge's /scene path, which still grows until 200 s by design (at most 2000 points;
+the /scene message built from it takes 0.43 KB a point while it is encoded): x1.0016-x1.0018 here.
 
-The run is flown with every allocation traced (PYTHONTRACEMALLOC=1, one frame), which slows the
-allocation-heavy log writing more than the loop: the controller's log then falls behind its idle
-time, as it did by chance on a loaded machine (x1.0001-x1.028 between runs, with the lean wire). Its
-queue used to take up to 4096 entries (~1 KB each) and the pages they held stayed resident: with the
-tracing, x1.06-x1.12 over the window and backlogs of 985-4096 entries (3 runs); now the caller writes
-one entry for each one it queues beyond IDLE_MAX_QUEUE (x1.000x, see README "Link safety").
+The controller flies with its allocations traced (PYTHONTRACEMALLOC=1, one frame), which slows its
+allocation-heavy log writing more than its loop: its log falls behind its idle time every time, as it
+did by chance on a loaded machine (x1.0001-x1.028 between runs). Its queue used to take up to 4096
+entries (~1 KB each) and the pages they held stayed resident: here x1.046, x1.022, x1.115 with backlogs
+of 1089, 2259, 1390 (load 10-12 on 2 cores); now the caller writes one entry for each one it queues
+beyond IDLE_MAX_QUEUE: x1.0003, x1.0007, x1.0003, backlog 64.
 """
 
 import os

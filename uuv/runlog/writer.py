@@ -17,10 +17,11 @@ close). Every access to the mcap Writer is on that one thread.
 Why the idle mode's queue is short (IDLE_MAX_QUEUE): what a queue once held stays resident after it
 drains (Python's allocator and glibc's heap keep the pages), so the deepest backlog of a run is memory
 the process keeps. A lockstep controller whose log work outpaces its idle time queued up to 4096
-entries (~1 KB each, a decoded message or a state dict): RSS grew x1.057 from 10 s to 50 s of a 60-s
-run with every allocation traced (PYTHONTRACEMALLOC=1, a backlog of 985); a loaded machine does the same
-by chance. Its normal backlog is 15-40 entries; at 64 the caller writes the oldest entry itself, one
-for one, so the work it owes is paid as it goes and the backlog holds at most ~64 KB.
+entries (~1 KB each, a decoded message or a state dict): with its allocations traced
+(PYTHONTRACEMALLOC=1, which puts its log behind), its RSS grew x1.32 and x1.43 from 10 s to 50 s of a
+60-s run (backlogs 3625, 4096); a loaded machine did the same by chance (x1.0001-x1.028). Its normal
+backlog is 15-40 entries; at 64 the caller writes the oldest entry itself, one for one, so the work
+it owes is paid as it goes and the backlog holds ~64 KB (`tests/test_memory.py`: x1.0003-x1.0007).
 
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
