@@ -14,6 +14,15 @@ is bounded (`max_queue` entries): when it is full the caller blocks until the wr
 nothing is ever dropped; the waits are counted (`stats`, and the `log_stats` metadata record at
 close). Every access to the mcap Writer is on that one thread.
 
+Why the idle mode's queue is short (IDLE_MAX_QUEUE): what a queue once held stays resident after it
+drains (Python's allocator and glibc's heap keep the pages), so the deepest backlog of a run is memory
+the process keeps. A lockstep controller whose log work outpaces its idle time queued up to 4096
+entries (~1 KB each, a decoded message or a state dict): with its allocations traced
+(PYTHONTRACEMALLOC=1, which puts its log behind), its RSS grew x1.32 and x1.43 from 10 s to 50 s of a
+60-s run (backlogs 3625, 4096); a loaded machine did the same by chance (x1.0001-x1.028). Its normal
+backlog is 15-40 entries; at 64 the caller writes the oldest entry itself, one for one, so the work
+it owes is paid as it goes and the backlog holds ~64 KB (`tests/test_memory.py`: x1.0003-x1.0007).
+
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
 schema and channel records in the open chunk, and writes no chunk without a message: the log writes
@@ -55,6 +64,7 @@ from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
 BURST, BURST_PAUSE, IDLE_PAUSE = 8, 50e-6, 1e-3  # entries, s, s: see RunLog._drain
+MAX_QUEUE, IDLE_MAX_QUEUE = 4096, 64  # entries: the writer thread's queue, the idle mode's (see above)
 DIRECTIONS = ("in", "out")
 _OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
 
@@ -178,12 +188,14 @@ class RunLog:
     whenever it would otherwise wait (the lockstep processes do, from `Link.receive`). That keeps the
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
+    `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
+    thread, IDLE_MAX_QUEUE in idle mode: see the module's docstring).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
                  mavlink_version: int = 2, link: Mapping[str, str] | None = None,
                  mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
-                 flush_interval: float = 0.25, max_queue: int = 4096, background: bool | str = True,
+                 flush_interval: float = 0.25, max_queue: int | None = None, background: bool | str = True,
                  live=None):
         if background not in (True, False, "idle"):
             raise ValueError(f"background must be True, False or 'idle', not {background!r}")
@@ -196,7 +208,7 @@ class RunLog:
         self._dialect, self._decoder = f"pymavlink.dialects.v{mavlink_version}0.{dialect}", None
         self._lean = None  # uuv.mavlink.lean once a frame is logged (ardupilotmega v2), else False
         self.flush_interval = flush_interval
-        self._max_queue = max_queue
+        self._max_queue = max_queue or (IDLE_MAX_QUEUE if background == "idle" else MAX_QUEUE)
         self._queue: collections.deque = collections.deque()
         self._stopped = False  # closing, closed or failed: refuse new messages
         self._error: BaseException | None = None
@@ -215,7 +227,7 @@ class RunLog:
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
-            self._write_failed(e)
+            self._write_failed(e, started=False)
             self._raise_write_error()
         self._thread = None
         self._idle = background == "idle"
@@ -254,17 +266,20 @@ class RunLog:
         self._last_flush = time.monotonic()
 
     # -- a file that cannot be written ----------------------------------------------------------------
-    def _write_failed(self, error: OSError) -> None:
+    def _write_failed(self, error: OSError, started: bool = True) -> None:
         """Stop writing for good after `error`: drop the queue, close the file as it is (torn: it
-        holds every record written before)."""
+        holds every record written before). A log that could not start (its header, channels and
+        first record, flushed at open) is removed: that file is empty or a stub no reader opens,
+        and a disk too full to start a log left a 0-byte one beside the run's other files."""
         if self._write_error is None:
             try:
                 written = f" after {self.path.stat().st_size} bytes"
             except OSError:
                 written = ""
-            self._write_error = LogWriteError(
-                f"cannot write the log {self.path}: {error.strerror or error}{written}; the file holds the run up "
-                "to there (read it as it is, or `uuv log repair` it)")
+            kept = ("the file holds the run up to there (read it as it is, or `uuv log repair` it)" if started
+                    else "the log could not start, no file is left")
+            self._write_error = LogWriteError(f"cannot write the log {self.path}: {error.strerror or error}"
+                                              f"{written if started else ''}; {kept}")
             self._write_error.__cause__ = error
         self._stopped = True
         self._queue.clear()
@@ -272,6 +287,8 @@ class RunLog:
             self._file.close()
         except OSError:  # what is still buffered cannot be written either
             pass
+        if not started:
+            self.path.unlink(missing_ok=True)
 
     def _raise_write_error(self) -> None:
         if self._write_error is not None and not self._write_error_raised:
@@ -324,17 +341,15 @@ class RunLog:
         return bool(self._queue)
 
     def _wait_for_room(self) -> None:
-        """Block (never drop) until the writer has drained a quarter of the queue (in idle mode, the
-        caller drains it)."""
+        """Block (never drop) until there is room: in idle mode the caller writes the oldest entry
+        (one for one: the backlog stays at its bound, the loop pays ~10-15 us a call instead of a
+        burst); the writer thread is waited for until it has drained a quarter of the queue."""
         start = time.perf_counter()
         self.stats["queue_waits"] += 1
-        while len(self._queue) > self._max_queue * 3 // 4:
-            if self._idle:
-                self._work_raw()
-            elif self._thread.is_alive():
-                time.sleep(0.0005)
-            else:
-                break
+        if self._idle:
+            self._work_raw()
+        while len(self._queue) > self._max_queue * 3 // 4 and self._thread is not None and self._thread.is_alive():
+            time.sleep(0.0005)
         self.stats["queue_wait_s"] += time.perf_counter() - start
 
     def mavlink(self, direction: str, msg, sim_ns: int, frame: bytes | None = None) -> None:
