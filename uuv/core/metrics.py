@@ -53,7 +53,10 @@ class TrackingFigures:
 
     def __init__(self, block: int = 4096):
         self.steps = 0
-        self._rows = np.empty((block, 18))  # per step: p - p_d, attitude error, tau requested, applied, mu, sigma_dot
+        # per step: p - p_d, attitude error, tau requested, applied, mu, sigma_dot. Written through now: a
+        # buffer left to be paged in as it fills grew the controller's RSS for the first `block` steps
+        # (590 KB at 4096 rows, tests/test_memory.py's x1.004), which is not growth with the run.
+        self._rows = np.full((block, 18), np.nan)
         self._filled = 0
         self._file = None
         self._last = None
