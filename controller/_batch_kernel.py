@@ -78,7 +78,7 @@ def _measure(k, r, ring, head, sigma, period, latency, walk, bias, draws, cursor
 @jit
 def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current, vr_out, taus, currents, outputs,
               fmu_time, dt, duration, time_limit, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity,
-              Y_velocity, nav_P, history, att_P, att_history, row, status, code, refused, done, rows, truth,
+              Y_velocity, nav_P, history, att_P, att_history, allocation, row, status, code, refused, done, rows, truth,
               varying, mean, phi, drive, current, current_draws,
               perfect, ring, sigma, period, latency, walk, bias, sensor_draws, cursor, held):
     """Steps k0 .. k0 + steps - 1 of every run whose status is RUNNING; rows[r, i] and truth[r, i]
@@ -112,7 +112,7 @@ def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current, v
             h = 0.0 if k == 0 else t - (k - 1) * dt[r]
             result = step(t, h, pos, quat, nu, ci[r], cf[r], st[r], a_hat[r], a0[r], lower[r], upper[r],
                           P_inverse[r], W_velocity[r], Y_velocity[r], nav_P[r], history[r], att_P[r],
-                          att_history[r], row[r])
+                          att_history[r], allocation[r], row[r])
             if result != OK:
                 status[r], code[r] = CONTROL_FAILED, result
                 refused[r, :] = measured[0:13]  # for the error message

@@ -6,6 +6,11 @@ import math
 import numpy as np
 
 from .fast import (
+    A_B,
+    A_COMMAND,
+    A_PSEUDO_INVERSE,
+    A_REQUESTED,
+    A_THRUST,
     BAD_SHAPE,
     F_AOMEGA,
     F_ATT_B0,
@@ -14,7 +19,9 @@ from .fast import (
     F_ATT_R,
     F_AVZ,
     F_B,
+    F_DEADBAND,
     F_DEADZONE,
+    F_FORWARD,
     F_GAMMA,
     F_HYST,
     F_K0,
@@ -32,12 +39,14 @@ from .fast import (
     F_NAV_RP,
     F_NAV_RV,
     F_RATE,
+    F_REVERSE,
     F_SLOW,
     F_SPEED,
     F_STATION,
     F_TAUMAX,
     F_XM,
     F_YM,
+    I_ALLOCATE,
     I_ATT,
     I_ATT_LAG,
     I_DISTURBANCE,
@@ -650,16 +659,45 @@ def navigation(ci, cf, st, P, history, h, pos, quat, nu, pos_law, nu_law, quat_i
         pos_law[i], nu_law[i], nu_law[3 + i] = x[i], x[3 + i], nu[3 + i]
 
 
+# --- controller.allocation -------------------------------------------------------------------------
+
+@jit
+def allocate(cf, table, tau, wrench) -> float:
+    """Allocator.__call__: f = B_W^+ tau, mu = max_i |f_i| / f_max,i(sign f_i), f_sat = f / max(1, mu),
+    c = T^-1(f_sat) (ThrustCurve.command) into the table's columns, B f_sat into wrench; returns mu."""
+    forward, reverse, deadband = cf[F_FORWARD], cf[F_REVERSE], cf[F_DEADBAND]
+    m = table.shape[0]
+    margin = 0.0
+    for i in range(m):
+        f = 0.0
+        for a in range(6):
+            f += table[i, A_PSEUDO_INVERSE + a] * tau[a]
+        table[i, A_REQUESTED] = f
+        ratio = abs(f) / (reverse if f < 0.0 else forward)
+        margin = ratio if i == 0 else max(margin, ratio)
+    scale = max(1.0, margin)
+    for a in range(6):
+        wrench[a] = 0.0
+    for i in range(m):
+        f = table[i, A_REQUESTED] / scale
+        table[i, A_THRUST] = f
+        magnitude = min(abs(f) / (reverse if f < 0.0 else forward), 1.0)
+        table[i, A_COMMAND] = 0.0 if f == 0.0 else math.copysign(deadband + (1.0 - deadband) * magnitude, f)
+        for a in range(6):
+            wrench[a] += table[i, A_B + a] * f
+    return margin
+
+
 # --- the step: Controller.update ---------------------------------------------------------------------
 
 _V, _M = "float64[::1]", "float64[:, ::1]"
 STEP_SIGNATURE = (f"int64(float64, float64, {_V}, {_V}, {_V}, int64[::1], {_V}, {_V}, {_V}, {_V}, {_V}, {_V}, "
-                  f"{_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_V})")
+                  f"{_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_V})")
 
 
 @numba.njit(STEP_SIGNATURE, cache=True, error_model="numpy", nogil=True)  # the one signature: compiled (or
 def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity_prev,
-         nav_P, history, att_P, att_history, row):
+         nav_P, history, att_P, att_history, allocation, row):
     """Controller.update (node.py) from _checked on, into row; OK or an error code (the state then
     unchanged but for a failed gain check)."""
     # _checked: sizes, finite, a direction, normalised
@@ -877,7 +915,7 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             for j in range(n):
                 v += W[i, j] * a_hat[j]
             e1[i] = v - y[i]
-    # 3. and 4.: the wrench, the clamp, the margin, the scaler's next target
+    # 3. and 4.: the wrench, the clamp (or the allocation), the margin, the scaler's next target
     tau_max, K_D = cf[F_TAUMAX:F_TAUMAX + 6], cf[F_KD:F_KD + 6]
     margin = 0.0
     for i in range(6):
@@ -886,11 +924,16 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             v += Y[i, j] * a_hat[j]
         tau = v - K_D[i] * s[i]
         row[O_TAU_REQ + i] = tau
-        applied = min(max(tau, -tau_max[i]), tau_max[i])
-        row[O_TAU_APP + i] = applied
-        tau_prev[i] = applied
-        ratio = abs(tau) / tau_max[i]
-        margin = ratio if i == 0 else max(margin, ratio)
+        if not ci[I_ALLOCATE]:
+            applied = min(max(tau, -tau_max[i]), tau_max[i])
+            row[O_TAU_APP + i] = applied
+            tau_prev[i] = applied
+            ratio = abs(tau) / tau_max[i]
+            margin = ratio if i == 0 else max(margin, ratio)
+    if ci[I_ALLOCATE]:
+        margin = allocate(cf, allocation, row[O_TAU_REQ:O_TAU_REQ + 6], tau_prev)
+        for i in range(6):
+            row[O_TAU_APP + i] = tau_prev[i]
     slowing = False
     if ci[I_SCALED]:
         blend = (cf[F_SLOW] - margin) / (cf[F_SLOW] - cf[F_SPEED])

@@ -1,6 +1,7 @@
 """The lean control step ([controller] kernel = "fast"; issue 14): the whole of `Controller.update` --
 scaler, attitude and navigation filters, reference, tracking, regressor and extension columns, the known / TEB /
-BGF laws with dead zone, leakage and projection, the clamp and the margin -- as one numba-compiled
+BGF laws with dead zone, leakage and projection, the clamp and the margin, or in thruster mode the allocation
+(controller/allocation.py) and the margin on thrusters -- as one numba-compiled
 function over flat arrays, called once per step.
 
 Why numba (docs/CONTROL.md "The fast kernel"): the reference step costs 100-180 us and almost all of
@@ -31,15 +32,21 @@ from uuv.core.errors import UserError
 
 # --- configuration layout (ci: int64, cf: float64) ---------------------------------------------------
 I_LAW, I_TRAJ, I_SCALED, I_SIGN_AWARE, I_RESTORING, I_DISTURBANCE, I_ROBUST, I_PROJECTION, I_NAV, \
-    I_LAG_P, I_LAG_V, I_HIST, I_N, I_NAV_ATTITUDE, I_RELATIVE_DRAG, I_ATT, I_ATT_LAG = range(17)
-N_CI = 17
+    I_LAG_P, I_LAG_V, I_HIST, I_N, I_NAV_ATTITUDE, I_RELATIVE_DRAG, I_ATT, I_ATT_LAG, I_ALLOCATE = range(18)
+N_CI = 18
 LAW_KNOWN, LAW_TEB, LAW_BGF = 0, 1, 2
 F_LAMBDA, F_KD, F_TAUMAX = 0, 7, 13  # 7, 6, 6 values
 F_XM, F_YM, F_AOMEGA, F_AVZ, F_B, F_STATION = 19, 20, 21, 22, 23, 24  # station: x y z yaw (4)
 F_RATE, F_SLOW, F_SPEED, F_HYST, F_GAMMA, F_LAMBDA0, F_K0, F_LAMBDAF, F_DEADZONE, F_LEAKAGE = range(28, 38)
 F_NAV_M, F_NAV_DL, F_NAV_DQ, F_NAV_Q, F_NAV_RP, F_NAV_RV, F_NAV_IC, F_NAV_LQ = 38, 41, 44, 47, 56, 57, 58, 59
 F_ATT_QW, F_ATT_QB, F_ATT_R, F_ATT_B0 = 60, 61, 62, 63  # the attitude filter's q_w, q_b, sigma_q^2, sigma_b(0)
-N_CF = 64
+F_FORWARD, F_REVERSE, F_DEADBAND = 64, 65, 66  # the thrust curve's (thruster mode)
+N_CF = 67
+
+# --- the allocation's table (thruster mode; float64, a row per thruster): its B_W^+ row and B column, and
+# the last step's allocation (allocation.Allocated: f, f_sat, c) ------------------------------------------
+A_PSEUDO_INVERSE, A_B, A_REQUESTED, A_THRUST, A_COMMAND = 0, 6, 12, 13, 14  # 6, 6, 1, 1, 1 values
+N_A = 15
 
 # --- scalar and small-vector state (st: float64) ------------------------------------------------------
 S_SIGMA, S_SIGMA_DOT, S_SIGMA_DDOT, S_TARGET, S_SIGN, S_FILTERS_STARTED, S_GAIN, S_FORGET = range(8)
@@ -190,6 +197,14 @@ class FastLaw:
             att_hist = attitude.history.maxlen
             cf[F_ATT_QW], cf[F_ATT_QB], cf[F_ATT_R] = attitude.q_rate, attitude.q_bias, attitude.variance
             cf[F_ATT_B0] = attitude.initial_bias_sigma
+        allocator = controller.allocator
+        self.allocation = np.zeros((1 if allocator is None else allocator.thrusters, N_A))
+        if allocator is not None:
+            ci[I_ALLOCATE] = 1
+            cf[F_FORWARD], cf[F_REVERSE] = allocator.curve.forward, allocator.curve.reverse
+            cf[F_DEADBAND] = allocator.curve.deadband
+            self.allocation[:, A_PSEUDO_INVERSE:A_PSEUDO_INVERSE + 6] = allocator.pseudo_inverse
+            self.allocation[:, A_B:A_B + 6] = allocator.B.T
         self.ci, self.cf, self.st = ci, cf, st
         self.W_velocity = np.zeros((6, n))
         self.Y_velocity = np.zeros((6, n))
@@ -201,7 +216,7 @@ class FastLaw:
         self.layout = row_layout(n)
         self._arrays = (self.ci, self.cf, self.st, self.a_hat, self.a0, self.lower, self.upper, self.P_inverse,
                         self.W_velocity, self.Y_velocity, self.nav_P, self.history, self.att_P, self.att_history,
-                        self.row)  # the kernel's, in order
+                        self.allocation, self.row)  # the kernel's, in order
         if c.law == "bgf":  # ||P(0)||_F and lambda(0) the kernel's way
             code = _fast_gain(self)
             if code != OK:
@@ -213,6 +228,19 @@ class FastLaw:
 
     def tau_applied(self) -> np.ndarray:
         return self.row[O_TAU_APP:O_TAU_APP + 6].copy()
+
+    def output(self) -> np.ndarray:
+        """What `Controller.update` returns: the applied wrench, or in thruster mode the commands."""
+        if self.ci[I_ALLOCATE]:
+            return self.allocation[:, A_COMMAND].copy()
+        return self.tau_applied()
+
+    def allocated(self):
+        """The last step's allocation as `allocation.Allocated` (thruster mode), new arrays."""
+        from .allocation import Allocated
+        table = self.allocation
+        return Allocated(table[:, A_REQUESTED].copy(), table[:, A_THRUST].copy(), table[:, A_COMMAND].copy(),
+                         float(self.row[O_MARGIN]), self.tau_applied())
 
     def state(self):
         """The last step as a ControllerState (new arrays: views of a copy of the row)."""

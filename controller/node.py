@@ -14,8 +14,8 @@ One call, at vehicle time t_k with the state measured at t_k:
      (`allocation.py`): tau_applied = B f_sat, the wrench the thrusters deliver, mu on thrusters, and
      the call returns the thrusters' commands (`thrusters` holds the whole allocation).
 
-With [controller] kernel = "fast" the same step runs as one compiled function (`fast.py`), equal to
-this reference to round-off; the reference objects (estimate, scaler, navigation, ...) then only hold
+With [controller] kernel = "fast" the same step runs as one compiled function (`fast.py`), the
+allocation included, equal to this reference to round-off; the reference objects (estimate, scaler, navigation, ...) then only hold
 the configuration, their state does not move, and `state` is built from the kernel's row on demand.
 """
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uuv.core.quaternion import attitude_error_angle
-from uuv.scenario import Scenario, check_kernel, load_scenario
+from uuv.scenario import Scenario, load_scenario
 
 from .adaptation import BGF, NOT_ROBUST, TEB, Estimate, Robust
 from .allocation import Allocated, allocator_from
@@ -130,7 +130,6 @@ class Controller:
         self._state: ControllerState | None = None
         self._time = None
         self._tau_applied = np.zeros(6)
-        check_kernel(scenario, allocate)
         self.allocator = allocator_from(scenario) if allocate else None  # None: the wrench is the output
         self.thrusters: Allocated | None = None  # the last allocation (thruster mode)
         self.kernel = c.kernel
@@ -223,7 +222,9 @@ class Controller:
         if code:
             raise self.fast_failure(t, pos, quat, nu, code)
         self._time, self._state = t, None
-        return self._fast.tau_applied()
+        if self.allocator is not None:
+            self.thrusters = self._fast.allocated()
+        return self._fast.output()
 
     def fast_failure(self, t, pos, quat, nu, code: int) -> Exception:
         """The error of a fast step that returned `code`: the reference's message for a fault of the

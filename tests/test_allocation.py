@@ -175,19 +175,22 @@ def test_in_thruster_mode_the_law_sees_the_delivered_wrench_and_the_thruster_mar
 FAST = {"controller.kernel": "fast"}
 
 
-def test_the_fast_kernel_is_refused_where_the_controller_allocates(tmp_path, capsys):
-    """In process and in the sim profile the controller allocates, which the fast kernel does not: one
-    line naming the key, exit 2, nothing started."""
-    scenario = load_scenario("bluerov2_heavy", FAST)  # the file itself is fine: the ardusub profile flies it
-    with pytest.raises(ScenarioError, match="kernel: 'fast' does not allocate to thrusters"):
-        Controller(scenario)
+def test_the_fast_kernel_allocates_as_the_reference_does(tmp_path, capsys):
+    """In process and in the sim profile the fast kernel allocates too (it was refused before): far
+    off the path, saturated, the same commands, thrusts, margin and delivered wrench as the reference
+    (tests/test_fast_kernel.py compares whole runs); `uuv simulate` flies the file."""
+    scenario = load_scenario("bluerov2_heavy", {"controller.initial_estimate": 1.0})
+    reference, lean = Controller(scenario), Controller(scenario.updated(FAST))
+    for t, pos in ((0.0, [3.0, 2.0, -1.0]), (0.01, [2.9, 2.1, -0.9])):
+        a, b = (c.update(t, pos, [1.0, 0, 0, 0], np.zeros(6)) for c in (reference, lean))
+        assert b.shape == (8,) and np.allclose(b, a, rtol=0.0, atol=1e-12)
+        assert lean.thrusters.margin == pytest.approx(reference.thrusters.margin, rel=1e-12) and lean.thrusters.margin > 1
+        for name in ("thrust_requested", "thrust", "wrench"):
+            assert np.allclose(getattr(lean.thrusters, name), getattr(reference.thrusters, name), rtol=0.0, atol=1e-9)
+        assert np.array_equal(lean.state.tau_applied, lean.thrusters.wrench)
     path = tmp_path / "heavy_fast.toml"
-    path.write_text(scenario.toml())
-    for argv in (["run", str(path), "--out", str(tmp_path / "run")], ["simulate", str(path)]):
-        assert main(argv) == 2
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "kernel: 'fast' does not allocate" in err and "--profile ardusub" in err, err
-    assert not (tmp_path / "run").exists()
+    path.write_text(load_scenario("bluerov2_heavy", FAST).toml())
+    assert main(["simulate", str(path), "--duration", "0.5"]) == 0, capsys.readouterr().err
 
 
 def test_in_the_ardusub_profile_the_fast_kernel_computes_the_reference_wrench():

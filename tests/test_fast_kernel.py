@@ -19,13 +19,15 @@ from fmu_src.variables import OUT_NU, OUT_POS, OUT_QUAT
 from uuv.cli.plugins import load, simulate
 from uuv.core.disturbance import current_from
 from uuv.core.sensors import sensors_from
+from uuv.core.thruster import CURVES
 from uuv.scenario import load_scenario
 
 pytest.importorskip("numba")
 
 TOLERANCE = 1e-12
 N_EPS = 23  # the gain's round-off allowance: n eps cond(P^-1), n <= 23 parameters
-SHIPPED = ("paper_teb", "paper_bgf", "paper_scaling", "station_keeping", "current_spiral", "current_spiral_extended")
+SHIPPED = ("paper_teb", "paper_bgf", "paper_scaling", "station_keeping", "current_spiral", "current_spiral_extended",
+           "bluerov2_heavy", "bluerov2_heavy_scaling")
 FIELDS = ("sigma", "sigma_dot", "sigma_ddot", "margin", "pos", "quat", "nu", "pos_desired", "quat_desired",
           "nu_desired", "pos_error", "quat_error", "attitude_error", "nu_r", "s", "tau_requested", "tau_applied",
           "a_hat", "P_norm", "forgetting", "e1", "pos_raw", "nu_raw", "navigation_sigma")
@@ -35,9 +37,14 @@ def fast(scenario):
     return load_scenario(scenario).updated({"controller.kernel": "fast"})
 
 
-def stack(states, conditions):
+ALLOCATED = ("thrust_requested", "thrust", "command")  # allocation.Allocated, thruster mode
+
+
+def stack(states, conditions, allocations=()):
     series = {name: np.array([getattr(s, name) for s in states], dtype=float) for name in FIELDS + ("slowing",)}
     series["condition"] = np.array(conditions)
+    for name in ALLOCATED if allocations else ():
+        series[name] = np.array([getattr(a, name) for a in allocations])
     return series
 
 
@@ -58,9 +65,13 @@ def scales(ref, scenario) -> dict[str, float]:
 
 
 def differences(ref, fast_, scenario) -> dict[str, float]:
-    """max |fast - reference| / scale per quantity."""
+    """max |fast - reference| / scale per quantity (thruster mode: the allocation's too, the thrusts on
+    their largest magnitude, the commands on 1)."""
     scale = scales(ref, scenario)
-    return {name: float(np.abs(fast_[name] - ref[name]).max()) / scale[name] for name in FIELDS}
+    if "thrust" in ref:
+        scale["thrust_requested"] = scale["thrust"] = max(1.0, float(np.abs(ref["thrust_requested"]).max()))
+        scale["command"] = 1.0
+    return {name: float(np.abs(fast_[name] - ref[name]).max()) / scale[name] for name in scale}
 
 
 def assert_equivalent(ref, fast_, scenario, tolerance=TOLERANCE):
@@ -97,6 +108,13 @@ def branches(series, scenario) -> dict[str, np.ndarray]:
     c = scenario.controller
     out = {"saturated": series["tau_requested"] != series["tau_applied"], "slowing": series["slowing"],
            "no_forgetting": series["forgetting"] == 0.0}
+    if "thrust" in series:  # the allocation: the common scale taken or not, each thrust's sense (its limit),
+        # zero thrust (the deadband's jump), the thruster that sets mu. (The command's clamp at 1 is not one:
+        # the limiting thruster's |f_sat| / f_max is 1 to round-off and the clamp continuous there.)
+        f = series["thrust_requested"]
+        out["saturated"] = series["margin"] > 1.0
+        out["reverse"], out["no_thrust"] = f < 0.0, series["thrust"] == 0.0
+        out["limiting"] = np.argmax(np.abs(f) / CURVES[scenario.plant.thrust_curve].limit(f), axis=1)
     if c.dead_zone:
         out["dead_zone"] = np.linalg.norm(series["s"], axis=1) <= c.dead_zone
     if c.projection:
@@ -132,7 +150,7 @@ def twin(scenario, duration=None, synced=True):
     scenario = load_scenario(scenario, {"run.duration": duration} if duration is not None else None)
     reference, lean = Controller(scenario), Controller(scenario.updated({"controller.kernel": "fast"}))
     ocean, sensors = current_from(scenario), sensors_from(scenario)
-    ref_states, fast_states, conditions, k = [], [], [], 0
+    ref_states, fast_states, conditions, ref_allocations, fast_allocations, k = [], [], [], [], [], 0
     with load("bridge", "plant")(scenario) as plant:
         outputs = plant.outputs
         while True:
@@ -149,17 +167,24 @@ def twin(scenario, duration=None, synced=True):
             ref_states.append(reference.state)
             fast_states.append(lean.state)
             conditions.append(condition(reference))
+            if reference.allocator is not None:
+                ref_allocations.append(reference.thrusters)
+                fast_allocations.append(lean.thrusters)
             assert lean.finished == reference.finished
             if reference.finished:
                 break
-            plant.set_wrench(wrench)
+            if reference.allocator is not None:
+                plant.set_thrust_commands(wrench)
+            else:
+                plant.set_wrench(wrench)
             if ocean.varying:
                 plant.set_current(ocean.value)
             outputs = plant.step(scenario.run.dt)
             if ocean.varying:
                 ocean.advance()
             k += 1
-    return scenario, stack(ref_states, conditions), stack(fast_states, conditions)
+    return (scenario, stack(ref_states, conditions, ref_allocations),
+            stack(fast_states, conditions, fast_allocations))
 
 
 ACCUMULATED = 1e-10  # both kernels on their own for a whole run: the steps' round-off adds up
@@ -222,9 +247,13 @@ VARIANTS = {
     "station_bgf_nav": {"controller.restoring": True, "controller.projection": True},
     "nav_attitude_prediction": {"navigation.attitude_prediction": True, "navigation.attitude_filter": False},
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
+    "thrusters": {"controller.initial_estimate": 1.0},  # the allocation, saturating often
+    "thrusters_weighted_scaled": {"controller.thruster_weights": [1.0, 2.0, 0.5, 1.0, 3.0, 1.0, 1.0, 0.7],
+                                  "scaling.enabled": True},
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
-               "attitude_filter_alone": "current_spiral_extended"}
+               "attitude_filter_alone": "current_spiral_extended", "thrusters": "bluerov2_heavy",
+               "thrusters_weighted_scaled": "bluerov2_heavy"}
 
 
 def random_run(variant, steps=400, seed=1, synced=True):
@@ -234,7 +263,7 @@ def random_run(variant, steps=400, seed=1, synced=True):
     scenario = load_scenario(SCENARIO_OF.get(variant, "paper_bgf"), overrides)
     reference, lean = Controller(scenario), Controller(scenario.updated({"controller.kernel": "fast"}))
     rng = np.random.default_rng(seed)
-    dt, ref_states, fast_states, conditions = scenario.run.dt, [], [], []
+    dt, ref_states, fast_states, conditions, ref_allocations, fast_allocations = scenario.run.dt, [], [], [], [], []
     pos = nu = quat = None
     for k in range(steps):
         r = reference.trajectory.sample(k * dt)
@@ -252,8 +281,12 @@ def random_run(variant, steps=400, seed=1, synced=True):
         ref_states.append(reference.state)
         fast_states.append(lean.state)
         conditions.append(condition(reference))
+        if reference.allocator is not None:
+            ref_allocations.append(reference.thrusters)
+            fast_allocations.append(lean.thrusters)
         np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-9)
-    return scenario, stack(ref_states, conditions), stack(fast_states, conditions)
+    return (scenario, stack(ref_states, conditions, ref_allocations),
+            stack(fast_states, conditions, fast_allocations))
 
 
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
@@ -266,6 +299,10 @@ def test_fast_step_equals_the_reference_on_random_inputs(variant):
     if variant.endswith("_all"):  # the non-smooth terms were exercised both ways
         assert 0 < taken["dead_zone"] < len(ref["s"]), taken
         assert taken["at_upper"] > 0 or taken["at_lower"] > 0, taken
+    if variant.startswith("thrusters"):  # the allocation's common scale taken and not, both senses, full commands
+        steps, thrusts = len(ref["s"]), ref["thrust"].size
+        assert 0 < taken["saturated"] < steps and 0 < taken["reverse"] < thrusts, taken
+        assert len(np.unique(branches(ref, scenario)["limiting"])) > 1
 
 
 def test_the_fast_kernel_refuses_what_the_reference_refuses():
@@ -330,7 +367,7 @@ def test_gain_norm_difference_is_the_reference_eigenvalues_error(built_fmu):
 
 # --- the closed loop --------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("name", ["paper_bgf", "current_spiral_extended"])
+@pytest.mark.parametrize("name", ["paper_bgf", "current_spiral_extended", "bluerov2_heavy_scaling"])
 def test_the_fast_closed_loop_flies_the_reference_trajectory(built_fmu, name):
     """The fast kernel's own closed loop: its trajectory within 1e-9 m of the reference's, the same series."""
     overrides = {"run.duration": 20.0}

@@ -126,11 +126,8 @@ def _controller(args) -> int:
 
 
 def _controller_process(args) -> int:
-    from uuv.scenario import check_kernel
-
     from .plugins import load
     scenario = _scenario(args)
-    check_kernel(scenario, allocates=args.profile == "sim")
     _process_outputs(args, scenario)
     return load("controller", "process")(scenario, args.mavlink, args.log, summary_path=args.summary,
                            state_timeout=args.state_timeout, connect_timeout=args.connect_timeout,
@@ -138,11 +135,10 @@ def _controller_process(args) -> int:
 
 
 def _run(args) -> int:
-    from uuv.scenario import check_kernel, load_scenario
+    from uuv.scenario import load_scenario
 
     from .launcher import default_run_dir, launch
-    checked = _scenario(args)  # checked with --duration here, once; the processes get the file and --duration
-    check_kernel(checked, allocates=args.profile == "sim")
+    _scenario(args)  # checked with --duration here, once; the processes get the file and --duration
     scenario = load_scenario(args.scenario)
     out = Path(args.out) if args.out else default_run_dir(scenario)
     common = _signing_arguments(args) + ["--profile", args.profile]

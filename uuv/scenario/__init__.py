@@ -662,7 +662,7 @@ def _check_envelope(s: Scenario):
 
 
 def _check_thrusters(s: Scenario):
-    """Thruster mode: the thrusters are the limits, the reference kernel allocates, one weight per thruster."""
+    """Thruster mode: the thrusters are the limits, one weight per thruster."""
     c, where = s.controller, f"{s.source} [controller]"
     if s.plant.input_mode != "thrusters":
         if c.thruster_weights is not None:
@@ -676,17 +676,6 @@ def _check_thrusters(s: Scenario):
     if c.thruster_weights is not None and len(c.thruster_weights) != motors:
         raise ScenarioError(f"{where} thruster_weights: expected {motors} values, one per thruster of frame "
                             f"{s.plant.frame!r}, got {len(c.thruster_weights)}")
-
-
-def check_kernel(s: Scenario, allocates: bool) -> None:
-    """kernel = 'fast' computes the law and its per-axis clamp, not the thruster allocation: refused
-    where the controller allocates (thruster mode, sim profile and in process), allowed where an
-    autopilot mixes (the ardusub profile: the law's output stays a wrench clamped per axis to the
-    sticks' reach, which is exactly what the kernel computes)."""
-    if allocates and s.plant.input_mode == "thrusters" and s.controller.kernel == "fast":
-        raise ScenarioError(f"{s.source} [controller] kernel: 'fast' does not allocate to thrusters ([plant] "
-                            "input_mode = 'thrusters' in the sim profile); use kernel = 'reference', or fly it "
-                            "with --profile ardusub (the autopilot mixes)")
 
 
 def steps_of(seconds: float, dt: float) -> int | None:
