@@ -89,11 +89,25 @@ class BGF(Estimate):
     P ~ 1e4), which makes it stable at any period; it solves with P^-1, never inverts it. A step can
     grow P by e^(lambda h) at most, and x e^(lambda0 h (1 - x)) <= 1 for x = ||P||_F / k0 <= 1 when
     lambda0 h <= 1: so ||P||_F <= k0 holds at every step, not only in the limit h -> 0.
+
+    `check_every` = m > 1 measures ||P||_F only every m-th step (it is the step's costliest part in the
+    fast kernel: a Cholesky factor of P^-1 and its inverse, 4.1 of ~15 us at n = 22) and carries an
+    upper bound b between measurements: b+ = b e^(lambda h), lambda = lambda0 (1 - b / k0)+ from b.
+    It is a bound: P^-1+ = e^(-lambda h) P^-1 + (held) W^T W >= e^(-lambda h) P^-1 (W^T W >= 0), so
+    P+ <= e^(lambda h) P in the order of symmetric matrices, and ||.||_F is monotone on positive
+    semi-definite matrices: ||P+||_F <= e^(lambda h) ||P||_F <= e^(lambda h) b = b+. It stays <= k0 by
+    the argument above, now in b: x e^(lambda0 h (1 - x)) is increasing on [0, 1] when lambda0 h <= 1,
+    so b <= k0 gives b+ <= k0. And P^-1 stays positive definite between measurements (a positive
+    multiple of a positive definite matrix plus a semi-definite one). The law changes only in that
+    lambda, taken from b >= ||P||_F, forgets a little less; `gain_norm` is the bound between
+    measurements. m = 1 (the default) is the measured law, bit for bit.
     """
 
-    def __init__(self, a0, P0: float, lambda0: float, k0: float, lambda_f: float, robust: Robust = NOT_ROBUST):
+    def __init__(self, a0, P0: float, lambda0: float, k0: float, lambda_f: float, robust: Robust = NOT_ROBUST,
+                 check_every: int = 1):
         super().__init__(a0)
         self.lambda0, self.k0, self.robust, self.a0 = lambda0, k0, robust, self.a_hat.copy()
+        self.check_every, self.unchecked = check_every, 0  # steps since ||P||_F was last measured
         self.P_inverse = np.eye(len(self.a_hat)) / P0
         self.filters = FilteredRegressor(lambda_f, len(self.a_hat) - N_PARAMETERS)
         self._measure_gain()
@@ -103,6 +117,17 @@ class BGF(Estimate):
         self.P_eigenvalues = 1.0 / np.linalg.eigvalsh(self.P_inverse)
         self.gain_norm = math.sqrt(self.P_eigenvalues @ self.P_eigenvalues)
         self.forgetting = max(0.0, self.lambda0 * (1.0 - self.gain_norm / self.k0))
+
+    def _advance_gain(self, lam: float, h: float):
+        """After a step with forgetting rate lam: ||P||_F measured, or every check_every-th step only and
+        the bound b e^(lam h) between (the class docstring proves it)."""
+        self.unchecked += 1
+        if self.unchecked >= self.check_every:
+            self.unchecked = 0
+            self._measure_gain()
+        else:
+            self.gain_norm = self.gain_norm * math.exp(lam * h)
+            self.forgetting = max(0.0, self.lambda0 * (1.0 - self.gain_norm / self.k0))
 
     def update(self, h, Y, s, nu, tau_applied, extra=None, water=None) -> np.ndarray:
         W, y = self.filters.update(h, nu, tau_applied, extra, water)
@@ -118,7 +143,7 @@ class BGF(Estimate):
             # backward Euler in a_hat: (P^-1 + h W^T W)(a+ - a) = -h (Y^T s + W^T (W a - y))
             gradient = Y.T @ s + W.T @ (W @ self.a_hat - y)
             self.a_hat = self.a_hat - h * np.linalg.solve(self.P_inverse + h * WtW, gradient)
-            self._measure_gain()
+            self._advance_gain(lam, h)
         self.prediction_error = W @ self.a_hat - y  # eq. 18
         return self.a_hat
 
@@ -140,4 +165,4 @@ class BGF(Estimate):
                     + r.leakage * (self.a_hat - self.a0))
         u = self.a_hat - h * np.linalg.solve(G, gradient)
         self.a_hat = u if r.bounds is None else metric_projection(u, G, *r.bounds)
-        self._measure_gain()
+        self._advance_gain(lam, h)

@@ -95,7 +95,7 @@ def estimate_from(scenario: Scenario):
         robust = Robust(c.dead_zone, c.leakage, bounds)
     if c.law == "teb":
         return TEB(c.estimate0(truth), c.gamma, robust)
-    return BGF(c.estimate0(truth), c.P0, c.lambda0, c.k0, c.lambda_f, robust)
+    return BGF(c.estimate0(truth), c.P0, c.lambda0, c.k0, c.lambda_f, robust, c.gain_check_every)
 
 
 def scaler_from(scenario: Scenario):

@@ -247,13 +247,16 @@ VARIANTS = {
     "station_bgf_nav": {"controller.restoring": True, "controller.projection": True},
     "nav_attitude_prediction": {"navigation.attitude_prediction": True, "navigation.attitude_filter": False},
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
+    "bgf_checked_every_7": {"controller.gain_check_every": 7, "controller.projection": True,
+                            "controller.a_max": [40.0] * 18},
+    "extended_checked_every_10": {"controller.gain_check_every": 10},
     "thrusters": {"controller.initial_estimate": 1.0},  # the allocation, saturating often
     "thrusters_weighted_scaled": {"controller.thruster_weights": [1.0, 2.0, 0.5, 1.0, 3.0, 1.0, 1.0, 0.7],
                                   "scaling.enabled": True},
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
                "attitude_filter_alone": "current_spiral_extended", "thrusters": "bluerov2_heavy",
-               "thrusters_weighted_scaled": "bluerov2_heavy"}
+               "thrusters_weighted_scaled": "bluerov2_heavy", "extended_checked_every_10": "current_spiral_extended"}
 
 
 def random_run(variant, steps=400, seed=1, synced=True):
@@ -396,3 +399,33 @@ def test_the_state_is_built_on_demand_with_its_own_arrays():
     controller.update(0.01, np.full(3, 0.1), np.array([1.0, 0, 0, 0]), np.zeros(6))
     assert controller.state is not first and first.pos.tolist() == [0.0, 0.0, 0.0]
     assert controller.sigma == pytest.approx(0.01)
+
+
+# --- the gain measured every k steps ([controller] gain_check_every) --------------------------------------
+
+@pytest.mark.parametrize("kernel", ["reference", "fast"])
+def test_the_gain_measured_every_k_steps_bounds_P_at_every_step(built_fmu, kernel):
+    """With ||P||_F measured every 10th step only, the carried value is an upper bound of the true
+    ||P||_F at every step and stays <= k0 (adaptation.BGF proves both), equals the measurement on the
+    measured steps, and the run rides the bound: ||P||_F reaches k0 within 1 %, where the bound is
+    what keeps it. The true ||P||_F from the eigenvalues of P^-1, each step."""
+    every, records = 10, []
+    scenario = load_scenario("paper_bgf", {"run.duration": 30.0, "controller.gain_check_every": every,
+                                           "controller.kernel": kernel})
+
+    def keep(controller):
+        law = controller._fast
+        P_inverse = controller.estimate.P_inverse if law is None else law.P_inverse
+        unchecked = controller.estimate.unchecked if law is None else law.st[fast_layout.S_UNCHECKED]
+        true = float(np.linalg.norm(1.0 / np.linalg.eigvalsh(P_inverse)))
+        records.append((true, controller.state.P_norm, unchecked))
+
+    simulate(scenario, on_step=keep)
+    true, carried, unchecked = np.array(records).T
+    k0 = scenario.controller.k0
+    assert np.all(true <= carried * (1 + 1e-11)) and np.all(carried <= k0 * (1 + 1e-12))
+    measured = unchecked[1:] == 0  # the first row is before any step (measured at the start)
+    assert np.count_nonzero(measured) == len(measured) // every
+    np.testing.assert_allclose(carried[1:][measured], true[1:][measured], rtol=1e-10)
+    assert np.mean(carried[1:][~measured] > true[1:][~measured]) > 0.5  # a bound, not the value (tight while W ~ 0)
+    assert true.max() > 0.99 * k0

@@ -129,6 +129,10 @@ class ControllerConfig:
     lambda0: float = _field(10.0, "BGF maximum forgetting rate (1/s) [paper]", gt=0.0)
     k0: float = _field(10000.0, "BGF bound on ||P||_F [paper]", gt=0.0)
     lambda_f: float = _field(10.0, "BGF regressor filter bandwidth (rad/s), above the closed loop's [ours]", gt=0.0)
+    gain_check_every: int = _field(1, "BGF: ||P||_F measured every this many steps, between measurements bounded "
+                                   "by ||P||_F e^(lambda h) a step, lambda from the bound, which still keeps "
+                                   "||P||_F <= k0 at every step (docs/CONTROL.md) [ours; paper: measured always]",
+                                   ge=1, le=1000)
     initial_estimate: float | tuple[float, ...] = _field(0.0, "a_hat(0): a fraction of the plant's true a, or 18 "
                                                        "values [paper: 0]", length=N_PARAMETERS)
     attitude: str = _field("paper", "paper (q_d's sign chosen once at the start) | sign_aware (re-chosen "
