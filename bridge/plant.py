@@ -75,8 +75,8 @@ class CStep:
     set_real: int
     do_step: int
     get_real: int
-    vr_tau: np.ndarray      # uint32 (6)
-    tau: np.ndarray         # float64 (6)
+    vr_tau: np.ndarray      # uint32 (6; thruster mode: 8, the commands')
+    tau: np.ndarray         # float64 (6; thruster mode: 8)
     vr_current: np.ndarray  # uint32 (3)
     current: np.ndarray     # float64 (3)
     vr_out: np.ndarray      # uint32 (STEP_OUTPUTS)
@@ -205,11 +205,9 @@ class Plant:
 
     def c_step(self) -> CStep:
         """This instance's C entry points and buffers, for a compiled loop that steps many plants at
-        once (`controller.batch`); it must keep `time` itself and report failures with `failure`. Wrench
-        mode only: the loop writes six wrench inputs."""
-        if self.thrusters:
-            raise PlantError("c_step: this plant is in thruster mode; the compiled loop writes the six wrench "
-                             "inputs, so fly thruster-mode runs one at a time (controller.closed_loop.simulate)")
+        once (`controller.batch`); it must keep `time` itself and report failures with `failure`. The
+        inputs it writes are the six wrench inputs, or in thruster mode the eight thrust commands (its
+        caller clamps them to -1..1, as `set_thrust_commands` does)."""
         dll = self._fmu.dll
         address = [ctypes.cast(getattr(dll, name), ctypes.c_void_p).value
                    for name in ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")]

@@ -3,7 +3,7 @@ flies it, with no Python between the sensors, the control step and the FMU.
 
 Per step of every run still flying: record the truth, measure it (`uuv.core.sensors`, transliterated
 below), call the fast kernel's `step` (the same compiled function `kernel = "fast"` runs), check
-`Controller.finished`, then fmi2SetReal (wrench, and current if it varies), fmi2DoStep, fmi2GetReal
+`Controller.finished`, then fmi2SetReal (wrench, or the thrusters' commands; and current if it varies), fmi2DoStep, fmi2GetReal
 through the FMU's C entry points, and advance the current (`uuv.core.disturbance`). Random numbers
 are drawn by the caller (numpy's generators, the models' own streams) chunk by chunk.
 """
@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ._fast_kernel import step
-from .fast import O_SIGMA, O_TAU_APP, OK, _numba
+from .fast import A_COMMAND, I_ALLOCATE, O_SIGMA, O_TAU_APP, OK, _numba
 
 numba = _numba()
 jit = numba.njit(cache=True, error_model="numpy")
@@ -76,13 +76,13 @@ def _measure(k, r, ring, head, sigma, period, latency, walk, bias, draws, cursor
 
 
 @jit
-def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current, vr_out, taus, currents, outputs,
+def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_taus, vr_current, vr_out, taus, currents, outputs,
               fmu_time, dt, duration, time_limit, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity,
               Y_velocity, nav_P, history, att_P, att_history, allocation, row, status, code, refused, done, rows, truth,
-              varying, mean, phi, drive, current, current_draws,
+              allocated, varying, mean, phi, drive, current, current_draws,
               perfect, ring, sigma, period, latency, walk, bias, sensor_draws, cursor, held):
     """Steps k0 .. k0 + steps - 1 of every run whose status is RUNNING; rows[r, i] and truth[r, i]
-    are step k0 + i, done[r] how many it flew in this chunk. A run stops FINISHED (its last row
+    are step k0 + i (allocated[r, i]: its allocation table, thruster mode), done[r] how many it flew in this chunk. A run stops FINISHED (its last row
     recorded, not applied), CONTROL_FAILED (code[r]: the kernel's) or PLANT_FAILED (code[r]: which
     call, times 8, plus its status; refused[r]: the measurement the kernel refused)."""
     pos, quat, nu = np.empty(3), np.empty(4), np.empty(6)
@@ -119,14 +119,22 @@ def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current, v
                 continue
             n = row[r].shape[0]
             rows[r, i, :n] = row[r]
+            thrusters = ci[r][I_ALLOCATE]
+            if thrusters:
+                table = allocation[r]
+                allocated[r, i, :table.shape[0], :] = table
             done[r] = i + 1
             slack = 1e-9 * dt[r]
             if row[r][O_SIGMA] >= duration[r] - slack or t >= time_limit[r] - slack:
                 status[r] = FINISHED
                 continue
             tau = taus[r]
-            tau[:] = row[r][O_TAU_APP:O_TAU_APP + 6]
-            s = set_real(fmu[r], vr_tau.ctypes.data, 6, tau.ctypes.data)
+            if thrusters:  # Plant.set_thrust_commands: clamped to -1..1
+                for j in range(tau.shape[0]):
+                    tau[j] = min(max(allocation[r][j, A_COMMAND], -1.0), 1.0)
+            else:
+                tau[:] = row[r][O_TAU_APP:O_TAU_APP + 6]
+            s = set_real(fmu[r], vr_taus[r].ctypes.data, tau.shape[0], tau.ctypes.data)
             if s > FMI_WARNING:
                 status[r], code[r] = PLANT_FAILED, 8 * SET_WRENCH + s
                 continue

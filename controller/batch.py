@@ -9,8 +9,9 @@ numpy generators, in their order) and keep the rows. Why: one run alone pays 10-
 step around its 5-18 us of arithmetic (measured: `uuv bench batch`).
 
 The plant is anything with `c_step()`, `time`, `messages` and `failure(function, status, mark)`
-(bridge.plant.Plant), so this module never touches fmpy. Thrusters (a plant driven through its thruster inputs) are not flown
-here yet: such a scenario is refused.
+(bridge.plant.Plant), so this module never touches fmpy. In thruster mode the kernel allocates and the
+loop writes the thrusters' commands (clamped to -1..1 as `Plant.set_thrust_commands` does); each step's
+allocation is kept as `simulate` keeps it (`closed_loop.THRUSTER_SERIES`).
 """
 
 import ctypes
@@ -23,8 +24,8 @@ from uuv.core.errors import UserError
 from uuv.core.sensors import sensors_from
 from uuv.scenario import load_scenario
 
-from .closed_loop import TRUTH, Run
-from .fast import row_length, series_from_rows
+from .closed_loop import THRUSTER_SERIES, TRUTH, Run
+from .fast import A_COMMAND, A_REQUESTED, A_THRUST, row_length, series_from_rows
 from .node import Controller
 
 CHUNK = 500  # steps between the loop's returns to Python: 5 s at dt = 10 ms
@@ -65,9 +66,6 @@ def simulate_batch(scenarios, plants, duration: float | None = None, chunk: int 
     for i, scenario in enumerate(scenarios):
         try:  # what simulate would raise before its first step is this run's result
             scenario = load_scenario(scenario, {"run.duration": duration} if duration is not None else None)
-            if scenario.plant.input_mode == "thrusters":
-                raise BatchError(f"{scenario.name}: the batched runner drives the plant's wrench inputs, not "
-                                 "thrusters ([plant] input_mode = 'thrusters'): fly it with `uuv simulate`")
             if scenario.controller.kernel != "fast":
                 scenario = scenario.updated({"controller.kernel": "fast"})
             flying.append((i, scenario, Controller(scenario), plants[i]))
@@ -94,7 +92,8 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     suites = [sensors_from(s) for s in scenarios]
 
     law_lists = [_typed(arrays) for arrays in zip(*(law._arrays for law in laws))]
-    taus, currents, outputs = (_typed(getattr(x, name) for x in raw) for name in ("tau", "current", "outputs"))
+    vr_taus, taus, currents, outputs = (_typed(getattr(x, name) for x in raw)
+                                        for name in ("vr_tau", "tau", "current", "outputs"))
     fmu = np.array([x.component for x in raw], dtype=np.uint64)
     fmu_time = np.array([p.time for p in plants], dtype=float)
     dt = np.array([s.run.dt for s in scenarios])
@@ -104,6 +103,7 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     refused, done = np.zeros((R, 13)), np.zeros(R, dtype=np.int64)
     width = max(row_length(law.n) for law in laws)
     rows, truth = np.zeros((R, chunk, width)), np.zeros((R, chunk, bk.TRUTH_WIDTH))
+    allocated = np.zeros((R, chunk) + max(law.allocation.shape for law in laws))  # thruster mode: each step's table
     varying = np.array([o.varying for o in oceans])
     mean = np.array([o.mean for o in oceans])
     phi = np.array([o.phi for o in oceans])
@@ -119,10 +119,10 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     cursor = np.zeros((R, 4), dtype=np.int64)
     held = np.zeros((R, 13))
     ring = np.zeros((R, 1 + int(latency.max()), 13))
-    vr_tau, vr_current, vr_out = raw[0].vr_tau, raw[0].vr_current, raw[0].vr_out
+    vr_current, vr_out = raw[0].vr_current, raw[0].vr_out
     functions = (_SET_REAL(set_real), _DO_STEP(do_step), _SET_REAL(get_real))
 
-    kept_rows, kept_truth = [[] for _ in range(R)], [[] for _ in range(R)]
+    kept_rows, kept_truth, kept_allocated = ([[] for _ in range(R)] for _ in range(3))
     marks = [0] * R
     start, cpu_start = time.perf_counter(), time.process_time()
     k0 = 0
@@ -139,13 +139,14 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
                     sensor_draws[r, j, :counts[r, j]] = q.rng.standard_normal((counts[r, j], 6))
             marks[r] = len(plants[r].messages)
         cursor[:] = 0
-        bk.fly_chunk(chunk, k0, *functions, fmu, vr_tau, vr_current, vr_out, taus, currents, outputs, fmu_time, dt,
-                     run_duration, time_limit, *law_lists, status, code, refused, done, rows, truth, varying, mean,
+        bk.fly_chunk(chunk, k0, *functions, fmu, vr_taus, vr_current, vr_out, taus, currents, outputs, fmu_time, dt,
+                     run_duration, time_limit, *law_lists, status, code, refused, done, rows, truth, allocated, varying, mean,
                      phi, drive, current, current_draws, perfect, ring, sigma, period, latency, walk, bias,
                      sensor_draws, cursor, held)
         for r in running:
             kept_rows[r].append(rows[r, :done[r], :row_length(laws[r].n)].copy())
             kept_truth[r].append(truth[r, :done[r]].copy())
+            kept_allocated[r].append(allocated[r, :done[r], :laws[r].allocation.shape[0]].copy())
         k0 += chunk
     wall_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
     for plant, t in zip(plants, fmu_time):
@@ -154,10 +155,11 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     steps = [sum(len(c) for c in kept) for kept in kept_rows]
     share = [n / max(1, sum(steps)) for n in steps]
     return [_outcome(bk, scenarios[r], controllers[r], plants[r], int(status[r]), int(code[r]), refused[r], marks[r],
-                     kept_rows[r], kept_truth[r], wall_s * share[r], cpu_s * share[r]) for r in range(R)]
+                     kept_rows[r], kept_truth[r], kept_allocated[r], wall_s * share[r], cpu_s * share[r])
+            for r in range(R)]
 
 
-def _outcome(bk, scenario, controller, plant, status, code, refused, mark, rows, truth, wall_s, cpu_s):
+def _outcome(bk, scenario, controller, plant, status, code, refused, mark, rows, truth, allocated, wall_s, cpu_s):
     """One run's `Run`, or the exception `simulate` would have raised where it stopped."""
     if status == bk.CONTROL_FAILED:
         t = sum(len(c) for c in rows) * scenario.run.dt  # the step refused: the first not recorded
@@ -169,4 +171,8 @@ def _outcome(bk, scenario, controller, plant, status, code, refused, mark, rows,
     series = series_from_rows(np.concatenate(rows), controller.n_parameters)
     for name, at in zip(TRUTH, (slice(0, 3), slice(3, 7), slice(7, 13), slice(13, 16))):
         series[name] = true[:, at].copy()
+    if controller.allocator is not None:
+        table = np.concatenate(allocated)
+        for name, column in zip(THRUSTER_SERIES, (A_REQUESTED, A_THRUST, A_COMMAND)):
+            series[name] = table[:, :, column].copy()
     return Run(scenario.name, scenario.controller.law, scenario.run.dt, wall_s, series, cpu_s=cpu_s)

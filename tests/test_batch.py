@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pytest
 
-from bridge.plant import PlantError, plant_from_scenario
-from controller.batch import BatchError, _fresh_samples, simulate_batch
+from bridge.plant import plant_from_scenario
+from controller.batch import _fresh_samples, simulate_batch
 from controller.closed_loop import simulate
 from uuv.core.sensors import Sensor
 from uuv.scenario import load_scenario
@@ -103,19 +103,27 @@ def test_a_failing_run_is_its_error_and_the_others_fly():
     assert np.array_equal(first.true_pos, _alone(good).true_pos)
 
 
-def test_a_thruster_mode_run_is_refused_in_one_line_and_the_others_fly():
-    heavy = load_scenario("bluerov2_heavy", {"run.duration": 1.0})
-    good = load_scenario("paper_bgf", {"run.duration": 1.0, "controller.kernel": "fast"})
-    plants = [plant_from_scenario(s) for s in (heavy, good)]
+def test_thruster_mode_runs_fly_batched_as_alone_beside_wrench_runs():
+    """Thruster mode batched (the kernel allocates, the loop writes the eight commands): each run the
+    run flown alone to the bit, the allocation's series included, beside a wrench-mode run; the
+    scaled Heavy saturates its thrusters (its commands reach full scale)."""
+    scenarios = [load_scenario(name, {"run.duration": 3.0, "controller.kernel": "fast", **over}) for name, over in
+                 (("bluerov2_heavy_scaling", {}), ("paper_bgf", {}),
+                  ("bluerov2_heavy", {"controller.initial_estimate": 1.0, "plant.initial_position": [0.5, 0.3, 0.2]}))]
+    plants = [plant_from_scenario(s) for s in scenarios]
     try:
-        refused, flown = simulate_batch([heavy, good], plants)
-        with pytest.raises(PlantError, match="thruster mode"):
-            plants[0].c_step()
+        runs = simulate_batch(scenarios, plants, chunk=37)
     finally:
         for p in plants:
             p.close()
-    assert isinstance(refused, BatchError) and "bluerov2_heavy" in str(refused) and "\n" not in str(refused)
-    assert np.array_equal(flown.true_pos, _alone(good).true_pos)
+    for scenario, run in zip(scenarios, runs):
+        alone = _alone(scenario)
+        assert run.series.keys() == alone.series.keys()
+        for name, values in alone.series.items():
+            assert np.array_equal(run.series[name], values), (scenario.name, name)
+    heavy, wrench, _ = runs
+    assert heavy.command.shape == (len(heavy.time), 8) and "command" not in wrench.series
+    assert heavy.margin.max() > 1.0 and np.abs(heavy.command).max() == 1.0
 
 
 @pytest.mark.parametrize("latency", [0, 1, 2, 5, 10])

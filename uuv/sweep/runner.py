@@ -45,7 +45,7 @@ class Task:
 def fly_batch(tasks: list[Task], mode: str, metrics: tuple[str, ...], logs: str | None,
               diverged: dict[str, float] | None = None) -> list[dict]:
     """Fly each task's run, a row per run in this order, a failure included (never raised). In-process
-    runs on the fast kernel in wrench mode fly together through the batched runner (the same rows, bit for bit, as
+    runs on the fast kernel fly together through the batched runner (the same rows, bit for bit, as
     one by one: `controller.batch`), each with its share of the batch's wall time."""
     if mode == "in_process" and len(tasks) > 1 and all(_batchable(t.scenario) for t in tasks):
         start = time.perf_counter()
@@ -61,8 +61,8 @@ def fly_batch(tasks: list[Task], mode: str, metrics: tuple[str, ...], logs: str 
 
 
 def _batchable(scenario) -> bool:
-    """What the batched runner flies as `simulate` would: the fast kernel, the plant in wrench mode."""
-    return scenario.controller.kernel == "fast" and not getattr(scenario.plant, "thrusters", False)
+    """What the batched runner flies as `simulate` would: the fast kernel (wrench or thruster mode)."""
+    return scenario.controller.kernel == "fast"
 
 
 def fly_one(task: Task, mode: str, metrics: tuple[str, ...], logs: str | None,
