@@ -89,6 +89,8 @@ def write(tmp_path, text):
     ("[controller]\ngamma = 'fifty'\n", r"\[controller\] gamma: expected a number \(got 'fifty'\)"),
     ("[controller]\nK_D = [1, 2, 3]\n", r"\[controller\] K_D: expected a list of 6 numbers"),
     ("[controller]\nk0 = 0\n", r"\[controller\] k0: 0.0 is out of range, must be > 0"),
+    ("[controller]\ngain_check_every = 0\n", r"\[controller\] gain_check_every: 0 is out of range, must be >= 1"),
+    ("[controller]\ngain_check_every = 2.5\n", r"\[controller\] gain_check_every: expected an integer"),
     ("[controller]\nlambda0 = 200\n", r"lambda0 \* \[run\] dt = 2 must be <= 1"),
     ("[controller]\ninitial_estimate = [1, 2]\n", r"initial_estimate: expected a number or expected a list of 18"),
     ("[scaling]\nenabled = 1\n", r"\[scaling\] enabled: expected true or false"),

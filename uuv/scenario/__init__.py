@@ -530,7 +530,7 @@ def _value(value, annotation, meta: Mapping, where: str):
     else:
         raise ScenarioError(f"{where}: {' or '.join(errors)} (got {_quote(value)})")
     for number in converted if isinstance(converted, tuple) else (converted,):
-        if isinstance(number, float):
+        if isinstance(number, (int, float)) and not isinstance(number, bool):  # (integers: gain_check_every)
             _check_range(number, meta, where)
     if meta.get("choices") and converted not in meta["choices"]:
         raise ScenarioError(f"{where}: {_quote(converted)} is not one of {', '.join(meta['choices'])}")
