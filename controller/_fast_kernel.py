@@ -49,7 +49,6 @@ from .fast import (
     I_ALLOCATE,
     I_ATT,
     I_ATT_LAG,
-    I_CHECK_EVERY,
     I_DISTURBANCE,
     I_LAG_P,
     I_LAG_V,
@@ -117,7 +116,6 @@ from .fast import (
     S_SIGN,
     S_TARGET,
     S_TAU,
-    S_UNCHECKED,
     S_Y,
     _numba,
 )
@@ -179,16 +177,7 @@ def attitude_error_angle(q, d):
 @jit
 def cholesky(A, L, n) -> bool:
     """L L^T = A[:n, :n] (lower L); False if A is not (numerically) positive definite."""
-    return cholesky_from(A, L, n, 0)
-
-
-@jit
-def cholesky_from(A, L, n, start) -> bool:
-    """`cholesky` with L's first `start` columns given (every row): columns start .. n-1 computed.
-    Column j of a Cholesky factor depends on A's columns <= j and L's columns < j only, so a matrix
-    that shares a factored matrix's leading columns shares its factor's (to the bit: the same
-    operations in the same order)."""
-    for j in range(start, n):
+    for j in range(n):
         d = A[j, j]
         for k in range(j):
             d -= L[j, k] * L[j, k]
@@ -254,31 +243,6 @@ def frobenius_of_inverse(L, n):
 
 
 @jit
-def gram(W, WtW, n):
-    """WtW = W^T W (W: 6 x n), summed over the rows where W's column i is not zero only. Most of the
-    filtered regressor's columns have one (the drag columns: row i for columns 6 + i and 12 + i; the
-    restoring moment's two), so this costs about a third of the full 6 n^2 / 2 multiply-adds. Each
-    entry is the full sum's, in the same order with its zero terms left out: the same value (adding
-    +-0 changes no number, only perhaps the sign of a zero)."""
-    rows = np.empty((n, 6), dtype=np.int64)
-    count = np.zeros(n, dtype=np.int64)
-    for i in range(n):
-        for k in range(6):
-            if W[k, i] != 0.0:
-                rows[i, count[i]] = k
-                count[i] += 1
-    for i in range(n):
-        for j in range(i + 1):
-            c = i if count[i] <= count[j] else j
-            v = 0.0
-            for m in range(count[c]):
-                k = rows[c, m]
-                v += W[k, i] * W[k, j]
-            WtW[i, j] = v
-            WtW[j, i] = v
-
-
-@jit
 def measure_gain(cf, st, P_inverse) -> int:
     """BGF._measure_gain: ||P||_F and lambda, and the proof that P is positive definite -- by a Cholesky
     factor of P^-1, not its eigenvalues."""
@@ -293,13 +257,9 @@ def measure_gain(cf, st, P_inverse) -> int:
 
 
 @jit
-def metric_projection(u, G, L, lower, upper, x, n, iterations=60):
+def metric_projection(u, G, lower, upper, x, n, iterations=60):
     """projection.metric_projection: argmin over the box of (x - u)^T G (x - u), primal-dual active
-    sets, into x. L: G's Cholesky factor. G_FF, G without its active rows and columns, keeps G's
-    leading columns up to the first active index p, so its factor's first p columns are L's rows F
-    (`cholesky_from`): only the rest is factored. On current_spiral_extended (60 s) 75 % of the steps
-    project, with 1 or 2 bounds active in 90 % of the iterations, the first at dl5 (p = 10) or later:
-    43-77 % of the factorisation of G_FF (n_F ~ 20) is taken from L instead."""
+    sets, into x."""
     inside = True
     for i in range(n):
         if not (u[i] >= lower[i] and u[i] <= upper[i]):
@@ -342,12 +302,7 @@ def metric_projection(u, G, L, lower, upper, x, n, iterations=60):
                     v += G[i, j] * (x[j] - u[j])
                 rhs[a] = v
             Lff = np.empty((nf, nf))
-            p = index_active[0]  # the leading free indices 0 .. p - 1: G's own
-            for a in range(nf):
-                i = index_free[a]
-                for b in range(p):
-                    Lff[a, b] = L[i, b]
-            cholesky_from(Gff, Lff, nf, p)
+            cholesky(Gff, Lff, nf)
             step = np.empty(nf)
             cholesky_solve(Lff, rhs, step, nf)
             for a in range(nf):
@@ -902,7 +857,13 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             W[i, i] += lf * (nu[i] - nu_f[i])
         if h > 0.0:
             WtW = np.empty((n, n))
-            gram(W, WtW, n)
+            for i in range(n):
+                for j in range(i + 1):
+                    v = 0.0
+                    for k in range(6):
+                        v += W[k, i] * W[k, j]
+                    WtW[i, j] = v
+                    WtW[j, i] = v
             lam = st[S_FORGET]
             decay = math.exp(-lam * h)
             held = -math.expm1(-lam * h) / lam if lam > 0.0 else h
@@ -943,18 +904,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             for j in range(n):
                 u[j] = a_hat[j] - h * delta[j]
             if ci[I_PROJECTION]:
-                metric_projection(u, G, L, lower, upper, a_hat, n)
+                metric_projection(u, G, lower, upper, a_hat, n)
             else:
                 a_hat[:] = u
-            st[S_UNCHECKED] += 1.0  # BGF._advance_gain
-            if st[S_UNCHECKED] >= ci[I_CHECK_EVERY]:
-                st[S_UNCHECKED] = 0.0
-                code = measure_gain(cf, st, P_inverse)
-                if code != OK:
-                    return code
-            else:
-                st[S_GAIN] = st[S_GAIN] * math.exp(lam * h)
-                st[S_FORGET] = max(0.0, cf[F_LAMBDA0] * (1.0 - st[S_GAIN] / cf[F_K0]))
+            code = measure_gain(cf, st, P_inverse)
+            if code != OK:
+                return code
         for i in range(6):  # eq. 18
             v = 0.0
             for j in range(n):
