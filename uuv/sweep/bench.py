@@ -49,18 +49,20 @@ def bench_sweep(runs: int = 24, duration: float = 10.0, scenario: str = "paper_b
 BATCH_SCENARIOS = ("paper_teb", "paper_bgf", "current_spiral_extended")
 
 
-def bench_batch(runs: int = 8, duration: float = 20.0, scenarios=BATCH_SCENARIOS, seconds: float = 0.5) -> dict:
+def bench_batch(runs: int = 8, duration: float = 20.0, scenarios=BATCH_SCENARIOS, seconds: float = 0.5,
+                overrides=None) -> dict:
     """CPU microseconds per run-step (the loops' process time, so other jobs on the machine count
     less than in wall time) of `runs` runs of each scenario with kernel = "fast": flown one by one
     with `simulate`, then all at once with the batched runner; the x real time per core that makes;
-    and the floor, the FMU's own C step at h = 10 ms (from long steps, where the call costs nothing)."""
+    and the floor, the FMU's own C step at h = 10 ms (from long steps, where the call costs nothing).
+    `overrides`: scenario keys set in every run (e.g. {"controller.gain_check_every": 10})."""
     from uuv.cli.plugins import simulate, simulate_batch
     from uuv.scenario import load_scenario
     figures = {}
     print(f"{runs} runs of each scenario, {duration:g} s of reference, kernel = fast; CPU time per run-step")
     for name in scenarios:
         loaded = [load_scenario(name, {"run.duration": duration, "controller.kernel": "fast", "sensors.seed": i + 1,
-                                       "current.seed": i + 1}) for i in range(runs)]
+                                       "current.seed": i + 1, **(overrides or {})}) for i in range(runs)]
         simulate_batch(loaded[:1], duration=0.1)  # the compiled code loaded before the clock starts
         alone = [simulate(s) for s in loaded]
         batched = simulate_batch(loaded)
