@@ -49,6 +49,7 @@ from .fast import (
     I_ALLOCATE,
     I_ATT,
     I_ATT_LAG,
+    I_CHECK_EVERY,
     I_DISTURBANCE,
     I_LAG_P,
     I_LAG_V,
@@ -116,6 +117,7 @@ from .fast import (
     S_SIGN,
     S_TARGET,
     S_TAU,
+    S_UNCHECKED,
     S_Y,
     _numba,
 )
@@ -907,9 +909,15 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
                 metric_projection(u, G, lower, upper, a_hat, n)
             else:
                 a_hat[:] = u
-            code = measure_gain(cf, st, P_inverse)
-            if code != OK:
-                return code
+            st[S_UNCHECKED] += 1.0  # BGF._advance_gain
+            if st[S_UNCHECKED] >= ci[I_CHECK_EVERY]:
+                st[S_UNCHECKED] = 0.0
+                code = measure_gain(cf, st, P_inverse)
+                if code != OK:
+                    return code
+            else:
+                st[S_GAIN] = st[S_GAIN] * math.exp(lam * h)
+                st[S_FORGET] = max(0.0, cf[F_LAMBDA0] * (1.0 - st[S_GAIN] / cf[F_K0]))
         for i in range(6):  # eq. 18
             v = 0.0
             for j in range(n):

@@ -17,7 +17,8 @@ What the kernel does differently from the reference (all of it exact in exact ar
     not from its eigenvalues; a failed factorisation is an error, where the reference's eigenvalues
     would have gone on silently;
   - the 18x18 (to 23x23) solves by Cholesky (the matrices are symmetric positive definite), not LU;
-  - every product written out as loops: sums run in a fixed sequential order, not BLAS's.
+  - every product written out as loops: sums run in a fixed sequential order, not BLAS's;
+  - with [controller] gain_check_every = k, ||P||_F measured every k-th step, as the reference does.
 Results so agree with the reference to round-off (relative ~1e-15 per step), not to the bit: the
 reference stays the default, and the shipped scenarios fly it bit for bit.
 
@@ -32,8 +33,9 @@ from uuv.core.errors import UserError
 
 # --- configuration layout (ci: int64, cf: float64) ---------------------------------------------------
 I_LAW, I_TRAJ, I_SCALED, I_SIGN_AWARE, I_RESTORING, I_DISTURBANCE, I_ROBUST, I_PROJECTION, I_NAV, \
-    I_LAG_P, I_LAG_V, I_HIST, I_N, I_NAV_ATTITUDE, I_RELATIVE_DRAG, I_ATT, I_ATT_LAG, I_ALLOCATE = range(18)
-N_CI = 18
+    I_LAG_P, I_LAG_V, I_HIST, I_N, I_NAV_ATTITUDE, I_RELATIVE_DRAG, I_ATT, I_ATT_LAG, I_ALLOCATE, I_CHECK_EVERY = \
+    range(19)
+N_CI = 19
 LAW_KNOWN, LAW_TEB, LAW_BGF = 0, 1, 2
 F_LAMBDA, F_KD, F_TAUMAX = 0, 7, 13  # 7, 6, 6 values
 F_XM, F_YM, F_AOMEGA, F_AVZ, F_B, F_STATION = 19, 20, 21, 22, 23, 24  # station: x y z yaw (4)
@@ -54,7 +56,8 @@ S_TAU, S_Y, S_NU_PREV, S_NU_F = 8, 14, 20, 26  # 6 each
 S_NAV_STARTED, S_NAV_X, S_NAV_LAST_POS, S_NAV_LAST_V, S_NAV_LAST_Q, S_NAV_LAST_W = 32, 33, 42, 45, 48, 52
 S_HIST_COUNT, S_HIST_HEAD, S_NAV_RAW_Q, S_NAV_AGE = 55, 56, 57, 61  # raw q: 4 values
 S_ATT_STARTED, S_ATT_Q, S_ATT_B, S_ATT_RAW, S_ATT_COUNT, S_ATT_HEAD = 62, 63, 67, 70, 74, 75  # q_hat 4, b_hat 3, raw 4
-N_ST = 76
+S_UNCHECKED = 76  # BGF: steps since ||P||_F was last measured
+N_ST = 77
 
 # --- one step's output row: the fields of ControllerState in order (-1: scalar; 0: n values) -----------
 ROW_FIELDS = (("time", -1), ("sigma", -1), ("sigma_dot", -1), ("sigma_ddot", -1), ("margin", -1),
@@ -176,6 +179,7 @@ class FastLaw:
             st[S_GAIN] = estimate.gain_norm
         elif c.law == "bgf":
             cf[F_LAMBDA0], cf[F_K0], cf[F_LAMBDAF] = estimate.lambda0, estimate.k0, estimate.filters.lambda_f
+            ci[I_CHECK_EVERY] = estimate.check_every
             self.P_inverse[:] = estimate.P_inverse
         nav = controller.navigation
         hist = 1
@@ -263,6 +267,7 @@ class FastLaw:
         st[S_GAIN], st[S_FORGET] = estimate.gain_norm, estimate.forgetting
         if hasattr(estimate, "P_inverse"):
             self.P_inverse[:] = estimate.P_inverse
+            st[S_UNCHECKED] = estimate.unchecked
             f = estimate.filters
             self.W_velocity[:] = f._W_velocity
             st[S_Y:S_Y + 6] = f.y
