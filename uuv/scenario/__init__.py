@@ -135,6 +135,10 @@ class ControllerConfig:
     lambda0: float = _field(10.0, "BGF maximum forgetting rate (1/s) [paper]", gt=0.0)
     k0: float = _field(10000.0, "BGF bound on ||P||_F [paper]", gt=0.0)
     lambda_f: float = _field(10.0, "BGF regressor filter bandwidth (rad/s), above the closed loop's [ours]", gt=0.0)
+    gain_check_every: int = _field(1, "BGF: ||P||_F measured every this many steps, between measurements bounded "
+                                   "by ||P||_F e^(lambda h) a step, lambda from the bound, which still keeps "
+                                   "||P||_F <= k0 at every step (docs/CONTROL.md) [ours; paper: measured always]",
+                                   ge=1, le=1000)
     initial_estimate: float | tuple[float, ...] = _field(0.0, "a_hat(0): a fraction of the plant's true a, or 18 "
                                                        "values [paper: 0]", length=N_PARAMETERS)
     attitude: str = _field("paper", "paper (q_d's sign chosen once at the start) | sign_aware (re-chosen "
@@ -546,7 +550,7 @@ def _value(value, annotation, meta: Mapping, where: str):
     else:
         raise ScenarioError(f"{where}: {' or '.join(errors)} (got {_quote(value)})")
     for number in converted if isinstance(converted, tuple) else (converted,):
-        if isinstance(number, float):
+        if isinstance(number, (int, float)) and not isinstance(number, bool):  # (integers: gain_check_every)
             _check_range(number, meta, where)
     if meta.get("choices") and converted not in meta["choices"]:
         raise ScenarioError(f"{where}: {_quote(converted)} is not one of {', '.join(meta['choices'])}")
@@ -682,7 +686,7 @@ def _check_envelope(s: Scenario):
 
 
 def _check_thrusters(s: Scenario):
-    """Thruster mode: the thrusters are the limits, the reference kernel allocates, one weight per thruster."""
+    """Thruster mode: the thrusters are the limits, one weight per thruster."""
     c, where = s.controller, f"{s.source} [controller]"
     if s.plant.input_mode != "thrusters":
         if c.thruster_weights is not None:
@@ -696,17 +700,6 @@ def _check_thrusters(s: Scenario):
     if c.thruster_weights is not None and len(c.thruster_weights) != motors:
         raise ScenarioError(f"{where} thruster_weights: expected {motors} values, one per thruster of frame "
                             f"{s.plant.frame!r}, got {len(c.thruster_weights)}")
-
-
-def check_kernel(s: Scenario, allocates: bool) -> None:
-    """kernel = 'fast' computes the law and its per-axis clamp, not the thruster allocation: refused
-    where the controller allocates (thruster mode, sim profile and in process), allowed where an
-    autopilot mixes (the ardusub profile: the law's output stays a wrench clamped per axis to the
-    sticks' reach, which is exactly what the kernel computes)."""
-    if allocates and s.plant.input_mode == "thrusters" and s.controller.kernel == "fast":
-        raise ScenarioError(f"{s.source} [controller] kernel: 'fast' does not allocate to thrusters ([plant] "
-                            "input_mode = 'thrusters' in the sim profile); use kernel = 'reference', or fly it "
-                            "with --profile ardusub (the autopilot mixes)")
 
 
 def steps_of(seconds: float, dt: float) -> int | None:
