@@ -88,8 +88,13 @@ class FastKernelError(UserError):
 
 
 def _numba():
-    """numba, its on-disk cache under UUV_COSIM_CACHE/numba (unless NUMBA_CACHE_DIR says otherwise)."""
-    if "numba" not in __import__("sys").modules and "NUMBA_CACHE_DIR" not in os.environ:
+    """numba, its on-disk cache under UUV_COSIM_CACHE/numba (unless NUMBA_CACHE_DIR says otherwise),
+    even when numba was imported before (its config re-read here). Why: numba reads NUMBA_CACHE_DIR once
+    at import; a process that imported it first (a notebook, or a test's `importorskip`) cached its
+    kernels next to the sources while the sweep's worker processes, started fresh, looked in
+    UUV_COSIM_CACHE/numba and each compiled the batched loop again (measured: a 12-run sweep test
+    took 296 s with the workers' cache cold, 30 s warm, at a load average of 7-10)."""
+    if "NUMBA_CACHE_DIR" not in os.environ:
         root = os.environ.get("UUV_COSIM_CACHE") or os.path.join(
             os.environ.get("XDG_CACHE_HOME", os.path.join(os.path.expanduser("~"), ".cache")), "uuv-cosim")
         os.environ["NUMBA_CACHE_DIR"] = os.path.join(root, "numba")
@@ -98,6 +103,7 @@ def _numba():
     except ImportError:
         raise FastKernelError("[controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]' "
                               "(or use kernel = 'reference')") from None
+    numba.core.config.reload_config()  # a no-op unless a NUMBA_ variable changed since numba read them
     return numba
 
 
