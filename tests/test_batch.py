@@ -148,7 +148,8 @@ SWEEP = {"sweep": {"scenario": "current_spiral_extended", "runs": 6, "seed": 3, 
                   {"key": "plant.max_step", "values": [1e-3, 1e-10]}]}  # the second: every run fails
 
 
-def test_a_sweep_table_is_the_same_batched_or_not(tmp_path):
+def test_a_sweep_table_is_the_same_batched_or_not(tmp_path, batched):
+    """`batched` first: its loop compiled here, in the cache the two workers load (cold, each compiled it)."""
     from dask.distributed import Client
     tables = {}
     with local_cluster(2) as cluster, Client(cluster) as client:
