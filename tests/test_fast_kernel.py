@@ -125,14 +125,16 @@ def assert_same_branches(ref, fast_, scenario, tolerance=TOLERANCE):
         assert not len(mismatched), f"{name} decided differently at step(s) {mismatched[:5].tolist()}"
 
 
-def twin(scenario, duration=None, synced=True):
+def twin(scenario, duration=None, synced=True, on_its_own=False):
     """The reference controller flies the plant; a fast one is fed the very same measurements. Both
     controllers' states per step. `synced`: the fast one takes over the reference's whole state before
-    each step, so each step is compared from the very same state; else both run on their own."""
+    each step, so each step is compared from the very same state; else both run on their own.
+    `on_its_own`: a third, fast and on its own, fed the same measurements too, its states returned last."""
     scenario = load_scenario(scenario, {"run.duration": duration} if duration is not None else None)
     reference, lean = Controller(scenario), Controller(scenario.updated({"controller.kernel": "fast"}))
+    alone = Controller(scenario.updated({"controller.kernel": "fast"})) if on_its_own else None
     ocean, sensors = current_from(scenario), sensors_from(scenario)
-    ref_states, fast_states, conditions, k = [], [], [], 0
+    ref_states, fast_states, alone_states, conditions, k = [], [], [], [], 0
     with load("bridge", "plant")(scenario) as plant:
         outputs = plant.outputs
         while True:
@@ -150,6 +152,10 @@ def twin(scenario, duration=None, synced=True):
             fast_states.append(lean.state)
             conditions.append(condition(reference))
             assert lean.finished == reference.finished
+            if alone is not None:
+                alone.update(t, pos, quat, nu)
+                alone_states.append(alone.state)
+                assert alone.finished == reference.finished
             if reference.finished:
                 break
             plant.set_wrench(wrench)
@@ -159,7 +165,8 @@ def twin(scenario, duration=None, synced=True):
             if ocean.varying:
                 ocean.advance()
             k += 1
-    return scenario, stack(ref_states, conditions), stack(fast_states, conditions)
+    flown = scenario, stack(ref_states, conditions), stack(fast_states, conditions)
+    return flown + (stack(alone_states, conditions),) if alone is not None else flown
 
 
 ACCUMULATED = 1e-10  # both kernels on their own for a whole run: the steps' round-off adds up
@@ -189,19 +196,34 @@ def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(bui
 # The 600-s real-water runs are flown for their first 120 s here (the reference law with every extension
 # costs ~2x the paper BGF's step, ~0.4 ms of CPU, and the suite has a budget); the figures above were measured over the 600 s.
 WHOLE_S = {"current_spiral": 120.0, "current_spiral_extended": 120.0}
+ON_ITS_OWN = [name for name in SHIPPED if name != "current_spiral"]
+_KEPT = {}  # (name, synced): the other whole-run test's share of a flight, until that test takes it
+
+
+def whole(name, synced):
+    """A whole-run twin for the two tests below, the reference flown once for both (it was flown twice,
+    and it is most of their cost): the flight carries a synced fast controller and one on its own, both
+    fed the same measurements, and keeps the other test's until it asks."""
+    if (name, synced) in _KEPT:
+        return _KEPT.pop((name, synced))
+    if name not in ON_ITS_OWN:
+        return twin(name, duration=WHOLE_S.get(name))
+    scenario, ref, synced_fast, alone = twin(name, duration=WHOLE_S.get(name), on_its_own=True)
+    _KEPT[name, not synced] = scenario, ref, (alone if synced else synced_fast)
+    return scenario, ref, (synced_fast if synced else alone)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_fast_step_equals_the_reference_over_each_whole_scenario(built_fmu, name):
-    scenario, ref, fast_ = twin(name, duration=WHOLE_S.get(name))
+    scenario, ref, fast_ = whole(name, synced=True)
     report(f"{name} synced", assert_equivalent(ref, fast_, scenario, TOLERANCE_OF.get(name, TOLERANCE)))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [name for name in SHIPPED if name != "current_spiral"])
+@pytest.mark.parametrize("name", ON_ITS_OWN)
 def test_the_fast_kernel_on_its_own_stays_with_the_reference_over_each_whole_scenario(built_fmu, name):
-    scenario, ref, fast_ = twin(name, duration=WHOLE_S.get(name), synced=False)
+    scenario, ref, fast_ = whole(name, synced=False)
     report(f"{name} on its own", assert_equivalent(ref, fast_, scenario, ACCUMULATED_OF.get(name, ACCUMULATED)))
 
 

@@ -40,7 +40,8 @@ def test_running_figures_equal_the_whole_run_figures_exactly(built_fmu, name):
 def test_running_figures_equal_the_whole_run_figures_exactly_over_the_shipped_runs(built_fmu, name):
     """The whole runs (60,000 steps for the 600-s ones: many spills, numpy's pairwise sums deep) on the
     fast kernel where it flies (wrench mode): TrackingFigures sees only the states, and the reference's
-    states pass the test above. Measured at a load average of 2.2: the nine 95 -> 39 s, [current_spiral_extended] 48 -> 10 s."""
+    states pass the test above. Measured at a load average of 2.2: the nine 95 -> 39 s,
+    [current_spiral_extended] 48 -> 10 s."""
     pytest.importorskip("numba")
     fast = load_scenario(name).plant.input_mode == "wrench"  # the fast kernel does not allocate to thrusters
     _compare(name, {"controller.kernel": "fast"} if fast else None)
