@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from uuv.core.errors import UserError
+
 from .plugins import load, simulate
 
 WIRES = ("lean", "pymavlink")
@@ -34,6 +36,7 @@ def _mavlink_runs(scenario, folder: Path, repeats: int, wires=WIRES) -> dict:
     from .launcher import launch
 
     best = {}
+    folder.mkdir(parents=True, exist_ok=True)  # the earlier repeats' runs go to temporary folders in it
     for k in range(repeats):
         for wire in wires:
             out = folder / wire if k == repeats - 1 else Path(tempfile.mkdtemp(dir=folder))
@@ -43,7 +46,8 @@ def _mavlink_runs(scenario, folder: Path, repeats: int, wires=WIRES) -> dict:
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             summary["cpu_s"] = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
             if summary["exit_code"] != 0:
-                raise RuntimeError(f"the MAVLink run ({wire} wire) failed: {summary['outcome']}")
+                raise UserError(f"uuv bench: the MAVLink run ({wire} wire, logs in {out}) failed: "
+                                f"{summary['outcome']}; `uuv run` of the same scenario shows why")
             if wire not in best or summary["loop_wall_s"] < best[wire]["loop_wall_s"]:
                 best[wire] = summary
     return best
