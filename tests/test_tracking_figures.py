@@ -39,12 +39,11 @@ def test_running_figures_equal_the_whole_run_figures_exactly(built_fmu, name):
 @pytest.mark.parametrize("name", shipped_scenarios())
 def test_running_figures_equal_the_whole_run_figures_exactly_over_the_shipped_runs(built_fmu, name):
     """The whole runs (60,000 steps for the 600-s ones: many spills, numpy's pairwise sums deep) on the
-    fast kernel where it flies (wrench mode): TrackingFigures sees only the states, and the reference's
-    states pass the test above. Measured at a load average of 2.2: the nine 95 -> 39 s,
+    fast kernel (thruster mode included, it allocates too): TrackingFigures sees only the states, and the
+    reference's states pass the test above. Measured at a load average of 2.2: the nine 95 -> 39 s,
     [current_spiral_extended] 48 -> 10 s."""
     pytest.importorskip("numba")
-    fast = load_scenario(name).plant.input_mode == "wrench"  # the fast kernel does not allocate to thrusters
-    _compare(name, {"controller.kernel": "fast"} if fast else None)
+    _compare(name, {"controller.kernel": "fast"})
 
 
 def test_bounded_samples_give_the_list_figures_until_full_and_stay_bounded():
