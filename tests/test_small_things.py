@@ -121,6 +121,10 @@ def test_the_animation_keeps_its_axis_labels_inside_the_frame(spiral_run, tmp_pa
         animation._writer = real_writer
 
 
+def _interrupted(script: str) -> subprocess.CompletedProcess:
+    return subprocess.run([os.sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+
+
 def test_a_ctrl_c_while_the_cli_imports_ends_quietly_with_130():
     """A real SIGINT, raised by the process itself the moment `uuv.cli.main` starts importing (where a
     Ctrl-C lands when `uuv run` is interrupted within its first second): no traceback, exit 130."""
@@ -134,6 +138,41 @@ def test_a_ctrl_c_while_the_cli_imports_ends_quietly_with_130():
         "sys.meta_path.insert(0, Interrupt())\n"
         "from uuv.__main__ import command\n"
         "sys.exit(command())\n")
-    done = subprocess.run([os.sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    done = _interrupted(script)
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv: interrupted while starting"
+
+
+def test_a_ctrl_c_while_the_parser_is_built_ends_quietly_with_130():
+    """Past the import, before any command's own handling: the argparse tree takes ~50 ms, longer on
+    a loaded machine, and a random-moment Ctrl-C of `uuv run` landed there (a KeyboardInterrupt
+    traceback from gettext, seen in tests/test_signals.py under load)."""
+    done = _interrupted(
+        "import os, signal, sys\n"
+        "import uuv.cli.main as cli\n"
+        "built = cli.parser\n"
+        "def parser():\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    return built()\n"
+        "cli.parser = parser\n"
+        "from uuv.__main__ import command\n"
+        "sys.argv = ['uuv', 'simulate', 'paper_bgf']\n"
+        "sys.exit(command())\n")
+    assert done.returncode == 130, done.stderr
+    assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv: interrupted while starting"
+
+
+def test_a_ctrl_c_during_an_in_process_command_names_it_and_ends_with_130():
+    """`uuv simulate` flies in this process: a Ctrl-C mid-flight is one line naming the command."""
+    done = _interrupted(
+        "import os, signal, sys\n"
+        "import uuv.cli.main as cli\n"
+        "def flying(args):\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    return 0\n"
+        "cli._simulate = flying\n"
+        "from uuv.__main__ import command\n"
+        "sys.argv = ['uuv', 'simulate', 'paper_bgf']\n"
+        "sys.exit(command())\n")
+    assert done.returncode == 130, done.stderr
+    assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv simulate: interrupted"

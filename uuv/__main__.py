@@ -19,15 +19,17 @@ if sys.argv[1:2] in (["bridge"], ["controller"]):
 
 
 def command() -> int:
-    """The `uuv` command (also the console script): a Ctrl-C that lands while the CLI is still being
-    imported (a second or so on a loaded machine) ends it quietly with 130, as one during the run does,
-    instead of a KeyboardInterrupt traceback."""
+    """The `uuv` command (also the console script): a Ctrl-C that lands before the command's own
+    handling is in place (while the CLI is imported or its parser built: a second or so on a loaded
+    machine) ends it quietly with 130, as one during the run does, instead of a KeyboardInterrupt
+    traceback. Once the command runs, `main` says it was interrupted (the flying processes record
+    signals and act on them instead)."""
     try:
         from uuv.cli.main import main
+        return main()
     except KeyboardInterrupt:
         print("uuv: interrupted while starting", file=sys.stderr)
         return 130
-    return main()
 
 
 if __name__ == "__main__":

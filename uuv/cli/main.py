@@ -568,6 +568,9 @@ def main(argv=None) -> int:
     except (UserError, FmuBuildError, LookupError) as e:
         print(f"{_command_name(args)}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a Ctrl-C in an in-process command (simulate, paper, report, ...)
+        print(f"{_command_name(args)}: interrupted", file=sys.stderr)
+        return 130
 
 
 def _command_name(args) -> str:
