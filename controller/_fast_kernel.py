@@ -57,6 +57,7 @@ from .fast import (
     I_N,
     I_NAV,
     I_NAV_ATTITUDE,
+    I_NAV_MIDPOINT,
     I_PROJECTION,
     I_RELATIVE_DRAG,
     I_RESTORING,
@@ -618,6 +619,12 @@ def navigation(ci, cf, st, P, history, h, pos, quat, nu, pos_law, nu_law, quat_i
         M, Dl, Dq = cf[F_NAV_M:F_NAV_M + 3], cf[F_NAV_DL:F_NAV_DL + 3], cf[F_NAV_DQ:F_NAV_DQ + 3]
         R = np.empty((3, 3))
         rquat(lq[0], lq[1], lq[2], lq[3], R)
+        R_step = R  # the attitude p_dot = R v is integrated with: the step's start, or its middle
+        if ci[I_NAV_MIDPOINT]:
+            mid = lq.copy()
+            rotate(mid, 0.5 * h * lw[0], 0.5 * h * lw[1], 0.5 * h * lw[2])
+            R_step = np.empty((3, 3))
+            rquat(mid[0], mid[1], mid[2], mid[3], R_step)
         drag = np.empty(3)
         for i in range(3):
             relative = x[3 + i] - (R[0, i] * x[6] + R[1, i] * x[7] + R[2, i] * x[8])
@@ -631,7 +638,7 @@ def navigation(ci, cf, st, P, history, h, pos, quat, nu, pos_law, nu_law, quat_i
             F[i, i] = 1.0
         for i in range(3):
             for j in range(3):
-                F[i, 3 + j] = h * R[i, j]
+                F[i, 3 + j] = h * R_step[i, j]
                 F[3 + i, 3 + j] -= h * (S[i, j] * M[j] + (drag[i] if i == j else 0.0)) / M[i]
                 F[3 + i, 6 + j] = h * (drag[i] / M[i]) * R[j, i]
         x_new = np.empty(9)

@@ -34,8 +34,8 @@ from uuv.core.errors import UserError
 # --- configuration layout (ci: int64, cf: float64) ---------------------------------------------------
 I_LAW, I_TRAJ, I_SCALED, I_SIGN_AWARE, I_RESTORING, I_DISTURBANCE, I_ROBUST, I_PROJECTION, I_NAV, \
     I_LAG_P, I_LAG_V, I_HIST, I_N, I_NAV_ATTITUDE, I_RELATIVE_DRAG, I_ATT, I_ATT_LAG, I_VERTICAL_WATER, \
-    I_ALLOCATE, I_CHECK_EVERY = range(20)
-N_CI = 20
+    I_ALLOCATE, I_CHECK_EVERY, I_NAV_MIDPOINT = range(21)
+N_CI = 21
 LAW_KNOWN, LAW_TEB, LAW_BGF = 0, 1, 2
 F_LAMBDA, F_KD, F_TAUMAX = 0, 7, 13  # 7, 6, 6 values
 F_XM, F_YM, F_AOMEGA, F_AVZ, F_B, F_STATION = 19, 20, 21, 22, 23, 24  # station: x y z yaw (4)
@@ -216,6 +216,7 @@ class FastLaw:
             cf[F_NAV_IC] = nav.initial_current_sigma
             ci[I_NAV_ATTITUDE] = nav.attitude_latency is not None
             ci[I_VERTICAL_WATER] = nav.vertical_current
+            ci[I_NAV_MIDPOINT] = nav.midpoint
             cf[F_NAV_LQ] = nav.attitude_latency or 0.0
         ci[I_HIST] = hist
         attitude = controller.attitude

@@ -10,8 +10,14 @@ tau the plant was commanded over it, through a nominal model (M, Dl, Dq from [na
     D = diag(Dl + Dq |v_hat - R^T c_hat|)
 
 linear in x = [p; v; c] for the known q, omega and the drag taken at the estimate: x+ = F x + B tau,
-F = I + h A, P+ = F P F^T + Q h, Q = diag(q_p^2 I, q_a^2 I, q_c^2 I). Without c the wrench that holds
-the vehicle against the current would be read as an acceleration.
+F = I + h A, P+ = F P F^T + Q h, Q = diag(q_p^2 I, q_a^2 I, q_c^2) (q_c one value or one per NED axis).
+Without c the wrench that holds the vehicle against the current would be read as an acceleration.
+With `position_step = "midpoint"` the position block of F is h R(q (x) exp(omega h / 2)), the attitude at
+the middle of the step, in place of Euler's h R(q): on a turn Euler's steps are tangents, a polygon whose
+centre sits V h / 2 off the circle's, and between fixes the estimate drifts outward at V omega h / 2
+(0.008 m/s at 4 m/s, 0.4 rad/s, h = 10 ms); the fixes hold it there as a steady body-fixed offset (0.01 m
+sideways and 0.006 m behind, current_spiral_extended). The midpoint's error is the chord's length only,
+(omega h)^2 / 24 of the step.
 
 The law's relative drag subtracts nu_c = [R^T c; 0] (`water`); with `vertical_current = false` only the
 horizontal current, c = (c_N, c_E, 0): an ocean current is horizontal, and c_D is where this filter puts
@@ -57,14 +63,15 @@ class NavigationFilter:
         self.M = np.array(config.inertia, dtype=float)
         self.Dl = np.array(config.linear_drag, dtype=float)
         self.Dq = np.array(config.quadratic_drag, dtype=float)
-        self.Q = np.diag([config.position_noise ** 2] * 3 + [config.acceleration_noise ** 2] * 3
-                         + [config.current_noise ** 2] * 3)
+        self.Q = np.diag(np.concatenate(([config.position_noise ** 2] * 3, [config.acceleration_noise ** 2] * 3,
+                                         np.broadcast_to(config.current_noise, 3) ** 2)))
         self.R_position = max(sensors.position.sigma, SIGMA_FLOOR) ** 2 * _I3
         self.R_velocity = max(sensors.velocity.sigma, SIGMA_FLOOR) ** 2 * _I3
         self.lag_position = round(sensors.position.latency / dt)
         self.lag_velocity = round(sensors.velocity.latency / dt)
         self.initial_current_sigma = config.initial_current
         self.vertical_current = config.vertical_current
+        self.midpoint = config.position_step == "midpoint"
         self.attitude_latency = sensors.attitude.latency if config.attitude_prediction else None
         self.attitude_age = 0.0  # since the attitude sample in hand arrived (s)
         self._quat_raw = None
@@ -124,7 +131,7 @@ class NavigationFilter:
         v, R = self.x[3:6], Rquat(quat)
         drag = self.Dl + self.Dq * np.abs(v - R.T @ self.x[6:])  # D at the estimated relative velocity
         F = np.eye(N_STATES)
-        F[:3, 3:6] = h * R
+        F[:3, 3:6] = h * (Rquat(rotated(quat, 0.5 * h * np.asarray(omega, dtype=float))) if self.midpoint else R)
         F[3:6, 3:6] -= h * (Smtrx(omega) * self.M + np.diag(drag)) / self.M[:, None]
         F[3:6, 6:] = h * (drag / self.M)[:, None] * R.T
         self.x = F @ self.x

@@ -46,6 +46,10 @@ EXTENDED = "current_spiral_extended"
     ("[sensors.position]\nsigam = 1\n", r"\[sensors.position\]: unknown key 'sigam' \(did you mean 'sigma'\?\)"),
     ("[sensors]\npositon = {sigma = 1}\n", r"\[sensors\]: unknown key 'positon' \(did you mean 'position'\?\)"),
     ("[navigation]\nfiltre = true\n", r"\[navigation\]: unknown key 'filtre' \(did you mean 'filter'\?\)"),
+    ("[navigation]\nposition_step = 'rk4'\n", r"\[navigation\] position_step: 'rk4' is not one of euler, midpoint"),
+    ("[navigation]\ncurrent_noise = [0.01, 0.01]\n", r"\[navigation\] current_noise: expected a number or expected a "
+     r"list of 3 numbers, not 2"),
+    ("[navigation]\ncurrent_noise = [0.01, 0.0, 0.01]\n", r"\[navigation\] current_noise: 0.0 is out of range, must be > 0"),
 ])
 def test_bad_real_water_input_names_the_key(tmp_path, text, message):
     path = tmp_path / "bad.toml"
@@ -194,6 +198,40 @@ def test_attitude_prediction_carries_the_late_held_sample_to_the_present():
     speed = np.linalg.norm(omega)
     assert max(predicted) < 1e-9
     assert min(lag) == pytest.approx(speed * 0.02, rel=1e-6) and max(lag) == pytest.approx(speed * 0.03, rel=1e-6)
+
+
+@pytest.mark.parametrize("step", ["euler", "midpoint"])
+def test_the_filters_position_step_on_a_turn_is_the_closed_form(step):
+    """Pure prediction (no new fix) of a vehicle turning at omega = 0.4 rad/s at V = 4 m/s, the wrench that
+    holds its body velocity given. In NED as complex numbers (north + i east), theta = omega h: Euler's
+    p += h R(q_k) v is the polygon h V (e^(i theta k) - 1) / (e^(i theta) - 1), its centre V h / 2 off the
+    circle's (0.04 m from the truth across a half turn); the midpoint attitude gives h V (e^(i theta k) - 1)
+    / (2 i sin(theta / 2)), the circle but for the chord's length, (theta^2 / 24) of the radius."""
+    from controller.navigation import NavigationFilter
+    from uuv.core.quaternion import rotated
+    scenario = load_scenario(EXTENDED, {"navigation.position_step": step})
+    nav, h, n = NavigationFilter(scenario.navigation, scenario.sensors, scenario.run.dt), scenario.run.dt, 785
+    omega, v = np.array([0.0, 0.0, 0.4]), np.array([4.0, 0.0, 0.0])
+    M, D = np.array(nav.M), nav.Dl + nav.Dq * np.abs(v)
+    tau = np.concatenate((np.cross(omega, M * v) + D * v, np.zeros(3)))  # v_dot = 0 in the filter's model
+    for k in range(n + 1):
+        p, _, nu = nav.update(0.0 if k == 0 else h, np.zeros(3), rotated(np.array([1.0, 0.0, 0.0, 0.0]), omega * k * h),
+                              np.concatenate((v, omega)), tau)
+    theta, turn = 0.4 * h, np.exp(1j * 0.4 * h * n) - 1.0
+    expected = 4.0 * h * turn / ((np.exp(1j * theta) - 1.0) if step == "euler" else 2j * math.sin(theta / 2))
+    truth = 4.0 * turn / 0.4j
+    assert np.allclose(nu[:3], v, atol=1e-12) and p[2] == 0.0
+    assert abs(complex(p[0], p[1]) - expected) < 1e-9
+    assert abs(expected - truth) == (pytest.approx(4.0 * h, rel=1e-3) if step == "euler" else pytest.approx(
+        10.0 * abs(turn) * theta ** 2 / 24, rel=1e-3))
+
+
+def test_the_current_noise_is_per_axis_or_one_for_all():
+    from controller.navigation import NavigationFilter
+    for value, expected in ((0.02, [0.02] * 3), ([0.01, 0.02, 0.003], [0.01, 0.02, 0.003])):
+        scenario = load_scenario(EXTENDED, {"navigation.current_noise": value})
+        Q = NavigationFilter(scenario.navigation, scenario.sensors, scenario.run.dt).Q
+        assert np.allclose(np.sqrt(np.diag(Q)[6:]), expected, rtol=1e-15) and np.count_nonzero(Q - np.diag(np.diag(Q))) == 0
 
 
 @pytest.mark.slow

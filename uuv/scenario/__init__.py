@@ -341,12 +341,17 @@ class NavigationConfig:
     acceleration_noise: float = _field(0.2, "process noise on the body acceleration (m/s2/sqrt(Hz)): what the "
                                        "nominal model misses, current and buoyancy included [ours]", gt=0.0)
     position_noise: float = _field(0.01, "process noise on the position rate (m/s/sqrt(Hz)) [ours]", gt=0.0)
-    current_noise: float = _field(0.01, "random walk of the ocean current c the filter estimates (m/s/sqrt(s)) "
-                                  "[ours]", gt=0.0)
+    current_noise: float | tuple[float, ...] = _field(0.01, "random walk of the ocean current c the filter "
+                                                      "estimates (m/s/sqrt(s)): one value, or N E D [ours]", gt=0.0,
+                                                      length=3)
     initial_current: float = _field(0.5, "standard deviation of c at the start (m/s) [ours]", gt=0.0)
     vertical_current: bool = _field(True, "the law's relative drag against the filter's whole c (false: its "
                                     "horizontal part only, c_D = 0; the filter's c_D takes up a vertical force its "
                                     "model leaves out, such as W - B, not water) [ours]")
+    position_step: str = _field("euler", "how the prediction integrates p_dot = R(q) v over a control step: euler "
+                                "(the attitude at its start) | midpoint (the attitude turned by omega h / 2: second "
+                                "order in the turn, no outward drift on a turning path) [ours]",
+                                choices=("euler", "midpoint"))
     attitude_prediction: bool = _field(False, "carry the held, late attitude sample to the present with the "
                                        "measured rates, for the filter and the law (off: as measured) [ours]")
     attitude_filter: bool = _field(False, "fuse the AHRS and the gyro in an error-state Kalman filter of the "
