@@ -273,7 +273,7 @@ VARIANTS = {
     "nav_attitude_prediction": {"navigation.attitude_prediction": True, "navigation.attitude_filter": False},
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
     "vertical_water": {"navigation.vertical_current": True},
-    "midpoint_position_step": {"navigation.position_step": "midpoint", "navigation.current_noise": [0.01, 0.02, 0.003]},
+    "euler_position_step": {"navigation.position_step": "euler", "navigation.current_noise": [0.01, 0.02, 0.003]},
     "bgf_checked_every_7": {"controller.gain_check_every": 7, "controller.projection": True,
                             "controller.a_max": [40.0] * 18},
     "extended_checked_every_10": {"controller.gain_check_every": 10},
@@ -283,7 +283,7 @@ VARIANTS = {
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
                "attitude_filter_alone": "current_spiral_extended", "vertical_water": "current_spiral_extended",
-               "midpoint_position_step": "current_spiral_extended",
+               "euler_position_step": "current_spiral_extended",
                "thrusters": "bluerov2_heavy", "thrusters_weighted_scaled": "bluerov2_heavy",
                "extended_checked_every_10": "current_spiral_extended"}
 

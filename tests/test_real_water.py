@@ -332,21 +332,20 @@ def test_no_estimate_leaves_its_bounds(flown_600s):
 def test_the_extended_laws_estimates_stay_bounded(flown_600s):
     """No monotone growth over the last half (water.summary's `estimate_drifting`: |a_hat - a| rising
     over ten 30-s windows in a row, not held at a bound). The criterion can fail: the same run with the
-    restoring pair unbounded drifts (z_GB W: -455 at 600 s, its error rising through all ten windows)."""
+    restoring pair unbounded drifts (z_GB W: -337 at 600 s, its error rising through all ten windows)."""
     scenario, _, figures = flown_600s["extended"]
     names = water.parameter_names(scenario)
     assert not any(figures["estimate_drifting"]), [n for n, d in zip(names, figures["estimate_drifting"]) if d]
     _, _, unbounded = flown_600s["unbounded"]
     assert "z_GB·W" in [n for n, d in zip(names, unbounded["estimate_drifting"]) if d]
-    assert unbounded["final_estimate"][19] < -2 * 181.5  # past twice the bound, and going (truth 36)
+    assert unbounded["final_estimate"][19] < -181.5  # past the bound (-337 at 600 s), and going (truth 36)
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: does not hold (README 'Real water', 600 s: 0.0366 m and "
-                   "0.0106 rad against the clean BGF's 0.0176 m and 0.0046 rad, 2.08x and 2.30x; with position and "
-                   "velocity perfect 0.019 m and 0.0069 rad, 1.1x and 1.5x: the position and velocity "
-                   "sensors bound it)")
 def test_the_extended_laws_tracking_stays_within_twice_the_clean_bgf_run(flown_600s):
+    """Issue 12's claim, over its 600 s (README "Real water": 0.0344 m and 0.0075 rad against the clean
+    run's 0.0176 m and 0.0046 rad, 1.95x and 1.63x; 2.08x and 2.33x before the filter's midpoint
+    position step and its process noise from the measured model error and the current's own walk)."""
     clean, extended = flown_600s["clean"][2], flown_600s["extended"][2]
     assert extended["truth_rms_position_error_m"] <= 2 * clean["truth_rms_position_error_m"]
     assert extended["truth_rms_attitude_error_rad"] <= 2 * clean["truth_rms_attitude_error_rad"]
@@ -358,7 +357,8 @@ def test_the_navigation_filters_process_noise_is_what_its_model_misses():
     the nominal model's error, measured from the truth: per step, the true velocity change minus the
     model's (v_dot = M^-1 (tau - omega x (M v) - D (v - R^T c)), D = Dl + Dq |v - R^T c|, written here
     from docs/CONTROL.md, at the true state and current), summed over a position fix period T;
-    sqrt(RMS^2 / T), largest axis (heave: W - B, which the model leaves out)."""
+    sqrt(RMS^2 / T). As is, heave's is W - B, which the model leaves out; with the steady W - B taken
+    out (the filter's c_D carries it as a state), the largest axis is the scenario's value."""
     from uuv.core.quaternion import Rquat, Smtrx
     scenario = load_scenario(EXTENDED, {"run.duration": 100.0, "controller.kernel": "fast"})
     run, nav, h = simulate(scenario), scenario.navigation, scenario.run.dt
@@ -368,12 +368,16 @@ def test_the_navigation_filters_process_noise_is_what_its_model_misses():
     model = (run.tau_applied[:-1, :3] - np.einsum("kij,kj->ki", np.array([Smtrx(w) for w in omega]), M * v)
              - (Dl + Dq * np.abs(water_velocity)) * water_velocity) / M
     residual = (run.true_nu[1:, :3] - v - h * model)[500:]  # after the first 5 s
+    k_b = np.array([Rquat(q)[2] for q in run.true_quat[:-1]])[500:]  # R^T e_3: where W - B pulls in the body
     period = round(1.0 / scenario.sensors.position.rate / h)
-    summed = residual[:len(residual) // period * period].reshape(-1, period, 3).sum(axis=1)
-    intensity = np.sqrt(np.mean(summed ** 2, axis=0) * scenario.sensors.position.rate)
-    assert intensity[2] == pytest.approx(nav.acceleration_noise, rel=0.1), intensity
-    assert intensity[2] == pytest.approx((20.0 / 265.0) * math.sqrt(0.2), rel=0.1)  # (W - B) / M_Z over T
-    assert np.all(intensity[:2] < 0.1 * intensity[2])
+
+    def intensity(r):
+        summed = r[:len(r) // period * period].reshape(-1, period, 3).sum(axis=1)
+        return np.sqrt(np.mean(summed ** 2, axis=0) * scenario.sensors.position.rate)
+    as_is, steady_out = intensity(residual), intensity(residual - h * 20.0 * k_b / M)
+    assert as_is[2] == pytest.approx((20.0 / 265.0) * math.sqrt(0.2), rel=0.1)  # (W - B) / M_Z over T
+    assert np.all(as_is[:2] < 0.1 * as_is[2])
+    assert steady_out.max() == pytest.approx(nav.acceleration_noise, rel=0.1), steady_out
 
 
 def test_the_paper_runs_log_nothing_new_and_keep_their_vector_sizes():
