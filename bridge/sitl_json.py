@@ -49,6 +49,7 @@ from uuv.core.errors import UserError
 from uuv.core.mixer import FRAMES
 from uuv.core.thruster import CURVES, command_from_pwm, pwm_out_of_range
 from uuv.mavlink import exit_codes, wire
+from uuv.mavlink.handover import LISTENING
 from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.link import LinkError
 from uuv.mavlink.timing import spread
@@ -154,7 +155,7 @@ class JsonLink:
 class SitlJsonVehicle(LinkedProcess):
     """One session (or several, across SITL restarts) of the plant as SIM_JSON's physics."""
 
-    name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, wire.LISTENING
+    name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, LISTENING
     profile = "sitl-json"
     user_errors = (PlantError, LinkError, SitlJsonError)
 

@@ -40,6 +40,7 @@ from uuv.core.mixer import FRAMES
 from uuv.core.thruster import CURVES
 from uuv.core.sensors import sensors_from
 from uuv.mavlink import exit_codes, lean, wire
+from uuv.mavlink.handover import LISTENING
 from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.link import LinkError
 from uuv.mavlink.signing import Signing
@@ -93,7 +94,7 @@ class SimVehicle(LinkedProcess):
     """One run of a scenario's plant behind a MAVLink endpoint, sim profile. A profile subclass
     (`ardusub_vehicle.ArduSubVehicle`) changes what is said on the wire, not the run around it."""
 
-    name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, wire.LISTENING
+    name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, LISTENING
     user_errors = (PlantError, LinkError)
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,

@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from uuv.core.metrics import TrackingFigures
 from uuv.core.quaternion import Rquat
 from uuv.mavlink import exit_codes, lean, wire
+from uuv.mavlink.handover import CONNECTED
 from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Intervals, Samples, spread
@@ -59,7 +60,7 @@ class ControllerProcess(LinkedProcess):
     (`ardusub_client.ArduSubControllerProcess`) changes what is said on the wire, not the loop."""
 
     name, system, component = "controller", wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT
-    announcement = wire.CONNECTED
+    announcement = CONNECTED
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, timing: ControllerTimeouts | None = None, summary_path=None,
                  signing: Signing | None = None, wire: str = "lean"):

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from uuv.mavlink.wire import CONNECTED, LISTENING
+from uuv.mavlink.handover import CONNECTED, LISTENING
 from uuv.runlog.reader import read_run
 
 

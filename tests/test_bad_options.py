@@ -10,7 +10,7 @@ import pytest
 
 from robust import uuv
 from uuv.cli.main import main
-from uuv.mavlink.wire import LISTENING
+from uuv.mavlink.handover import LISTEN_FD_ENV, LISTENING
 
 REFUSED = [
     ("controller", "--scenario", "paper_bgf", "--state-timeout", "nan"),
@@ -77,3 +77,12 @@ def test_port_0_still_means_pick_one_and_announce_it(tmp_path):
     line = process.stdout.readline()
     assert line.startswith(f"{LISTENING} udpin:127.0.0.1:") and int(line.rsplit(":", 1)[1]) > 0, line
     assert process.wait(30) == 4  # nobody came
+
+
+def test_a_bad_handed_over_socket_is_one_line_naming_the_variable(tmp_path, capsys, monkeypatch):
+    """`uuv run` hands the bridge its socket on an inherited descriptor; a value that is none is the
+    user's (or a wrapper's) error: one line, exit 2, nothing written."""
+    monkeypatch.setenv(LISTEN_FD_ENV, "3x")
+    code = main(["bridge", "--scenario", "paper_bgf", "--log", str(tmp_path / "bridge.mcap")])
+    assert (code, capsys.readouterr().err) == (2, f"uuv bridge: error: {LISTEN_FD_ENV}='3x': not a file descriptor\n")
+    assert not list(tmp_path.iterdir())

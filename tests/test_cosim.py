@@ -19,6 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from bridge.plant import plant_from_scenario
 from controller.closed_loop import simulate
+from uuv.cli import launcher
 from uuv.cli.launcher import launch
 from uuv.mavlink import wire
 from uuv.runlog.reader import read_run
@@ -284,3 +285,14 @@ def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(scen
     assert summary["exit_code"] == 0, summary
     assert any((tmp_path / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
     assert summary["outcome"] == {"bridge": "complete", "controller": "complete"}
+
+
+def test_a_bridge_that_ends_before_it_listens_ends_the_controller_at_once(scenario, tmp_path, monkeypatch):
+    """Both processes start together (issue 14, start-up): a bridge that stops before its link is
+    open leaves the controller no vehicle to find, so `uuv run` ends it (SIGTERM: 143) instead of
+    letting it wait for one. With the grace stretched, the controller would otherwise give up on its
+    own after its connect timeout (exit 4, "no vehicle")."""
+    monkeypatch.setattr(launcher, "FAILED_GRACE_S", 600.0)
+    summary = launch(scenario, tmp_path, duration=0.5, bridge_args=["--no-such-option"])
+    assert summary["exit_codes"] == {"controller": 143, "bridge": 2}, summary
+    assert summary["exit_code"] == 2 and summary["outcome"]["controller"] == "interrupted"

@@ -1,6 +1,8 @@
 """The MAVLink endpoint and the sim-profile wire contract, on real loopback UDP sockets."""
 
 import math
+import os
+import re
 import sys
 import socket
 import time
@@ -11,7 +13,8 @@ from cosim import wait_for
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.mavlink import wire
-from uuv.mavlink.link import FrameSplitter, Link, LinkError
+from uuv.mavlink.handover import LISTEN_FD_ENV
+from uuv.mavlink.link import FrameSplitter, Link, LinkError, take_handed_socket
 
 
 def listening(**kwargs) -> tuple[Link, int]:
@@ -204,3 +207,41 @@ def test_a_stream_link_says_its_kernel_drops_are_not_available():
         assert link.kernel_dropped is None  # "not available" in the summary, never a 0 that means nothing
     finally:
         link.close()
+
+
+def test_a_handed_over_socket_keeps_what_came_before_the_link_opened():
+    """`uuv run` binds the bridge's port and starts both processes at once (issue 14, start-up): the
+    controller's first HEARTBEAT, sent while the bridge still loads, must wait in the socket's
+    queue for the bridge's udpin link, which takes that socket instead of binding one."""
+    handed = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    handed.bind(("127.0.0.1", 0))
+    port = handed.getsockname()[1]
+    controller = Link(f"udpout:127.0.0.1:{port}", system=255, component=190)
+    controller.send(wire.heartbeat(vehicle=False))  # before the vehicle's link exists
+    take_handed_socket(str(handed.detach()))
+    vehicle = Link("udpin:127.0.0.1:0", system=1, component=1)  # port 0: "any", and the handed one is
+    try:
+        assert vehicle.local_url == f"udpin:127.0.0.1:{port}"
+        assert [m.get_type() for m in receive_one(vehicle)] == ["HEARTBEAT"]
+        other = Link("udpin:127.0.0.1:0", system=1, component=1)  # taken once: the next link binds its own
+        assert other.local_url != vehicle.local_url
+        other.close()
+    finally:
+        vehicle.close()
+        controller.close()
+
+
+def test_a_bad_handed_over_socket_is_a_link_error_naming_the_variable():
+    read, write = os.pipe()
+    tcp = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        for value, message in (("x", f"{LISTEN_FD_ENV}='x': not a file descriptor"),
+                               (str(read), f"{LISTEN_FD_ENV}={read}: not an open socket"),
+                               (str(tcp.fileno()), f"{LISTEN_FD_ENV}={tcp.fileno()}: not a UDP socket")):
+            with pytest.raises(LinkError, match=re.escape(message)):
+                take_handed_socket(value)
+        assert tcp.fileno() >= 0  # refused, and left to its owner
+    finally:
+        os.close(read)
+        os.close(write)
+        tcp.close()

@@ -21,7 +21,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.cli.launcher import launch
 from uuv.mavlink import exit_codes, wire
-from uuv.mavlink.wire import LISTENING
+from uuv.mavlink.handover import LISTENING
 from uuv.runlog.reader import read_run
 from uuv.scenario import load_scenario
 

@@ -25,7 +25,7 @@ from bridge.sitl_json import thruster_scenario
 from uuv.core.mixer import BLUEROV2_HEAVY, pwm_from_output
 from uuv.core.quaternion import Rquat
 from uuv.core.thruster import command_from_pwm
-from uuv.mavlink.wire import LISTENING
+from uuv.mavlink.handover import LISTENING
 from uuv.runlog.reader import read_run
 from uuv.scenario import load_scenario
 

@@ -8,6 +8,7 @@ Starts `uuv bridge` (the plant FMU as a vehicle) and `uuv controller` (the law, 
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -17,9 +18,15 @@ from pathlib import Path
 
 from uuv.core.signals import PARENT_ENV
 from uuv.mavlink import exit_codes
-from uuv.mavlink.lifetime import PROGRESS_ENV, REPORT_ENV, WRITE_FAILURE
-from uuv.mavlink.signing import KEY_FD_ENV
-from uuv.mavlink.wire import CONNECTED, LISTENING
+from uuv.mavlink.handover import (
+    CONNECTED,
+    KEY_FD_ENV,
+    LISTEN_FD_ENV,
+    LISTENING,
+    PROGRESS_ENV,
+    REPORT_ENV,
+    WRITE_FAILURE,
+)
 from uuv.scenario import Scenario, ScenarioError, load_scenario
 
 GRACE_S = 30.0  # after one process ends, how long the other may take to notice and stop
@@ -61,7 +68,10 @@ def _uuv(*args) -> list[str]:
 def launch(scenario: Scenario, out: Path, *, duration: float | None = None, realtime: bool = False,
            rate: float = 1.0, bridge_args=(), controller_args=(), signing_key: bytes | None = None) -> dict:
     """Run both processes to the end; returns the merged summary (its `exit_code` 0 on success).
-    The bridge listens on a port the system picks and says which; the controller starts then.
+    Both start at once: the bridge's UDP port is bound here, on a port the system picks, and the
+    socket handed to the bridge (`link.LISTEN_FD_ENV`), so the controller knows where to talk and its
+    first HEARTBEAT waits in the queue while the bridge loads. A bridge that ends before it listens
+    ends the controller too (it has no vehicle to find).
     SIGINT and SIGTERM are forwarded to both (the merged summary's `exit_code` is then 130 / 143),
     and the children die with this process (`signals.die_with_parent`).
     `signing_key`: both sign with it (handed over on pipes; `uuv run` passes a fresh one)."""
@@ -70,15 +80,18 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
     files = {name: out / f"{name}.mcap" for name in ("bridge", "controller")}
     summaries = {name: out / f"{name}_summary.json" for name in ("bridge", "controller")}
     start = time.perf_counter()
-    with _Children() as children:
+    with _Children() as children, _bridge_socket() as listening:
+        port = listening.getsockname()[1]
         bridge = children.start("bridge", _uuv(
             "bridge", *common, "--mavlink", "udpin:127.0.0.1:0", "--log", files["bridge"], "--summary",
-            summaries["bridge"], "--connect-timeout", BRIDGE_CONNECT_TIMEOUT_S, *(["--realtime", "--rate", rate] if realtime else []), *bridge_args), signing_key)
-        bridge_url = _wait_until_listening(bridge, children)
-        if bridge_url is not None and children.signal is None:
-            controller = children.start("controller", _uuv(
-                "controller", *common, "--mavlink", "udpout:" + bridge_url.split(":", 1)[1], "--log",
-                files["controller"], "--summary", summaries["controller"], *controller_args), signing_key)
+            summaries["bridge"], "--connect-timeout", BRIDGE_CONNECT_TIMEOUT_S, *(["--realtime", "--rate", rate] if realtime else []), *bridge_args), signing_key, listening)
+        listening.close()  # the bridge has it now
+        controller = None if children.signal is not None else children.start("controller", _uuv(
+            "controller", *common, "--mavlink", f"udpout:127.0.0.1:{port}", "--log", files["controller"],
+            "--summary", summaries["controller"], *controller_args), signing_key)
+        if _wait_for_line(bridge, LISTENING, children) is None and controller is not None:
+            controller.terminate()
+        if controller is not None:
             _wait_for_line(controller, CONNECTED, children)
         codes = _wait(children.processes)
         for reader in children.readers:
@@ -93,6 +106,19 @@ def launch(scenario: Scenario, out: Path, *, duration: float | None = None, real
         summary["exit_code"] = 128 + children.signal
         summary["interrupted_by"] = signal.Signals(children.signal).name
     return summary
+
+
+def _bridge_socket() -> socket.socket:
+    """The bridge's UDP socket, bound to a loopback port the system picks (the bridge is still told
+    udpin:127.0.0.1:0, so its log records the link as before)."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.bind(("127.0.0.1", 0))
+    except OSError as e:
+        sock.close()
+        from uuv.mavlink.link import LinkError
+        raise LinkError(f"cannot open a UDP port on 127.0.0.1 for the bridge: {e.strerror or e}") from None
+    return sock
 
 
 def _on_terminal() -> bool:
@@ -113,7 +139,7 @@ class _Children:
     def __init__(self):
         self.processes: dict[str, subprocess.Popen] = {}
         self.signal: int | None = None
-        self.write_failures: list[dict] = []  # what the children could not write (`lifetime.WRITE_FAILURE`)
+        self.write_failures: list[dict] = []  # what the children could not write (`handover.WRITE_FAILURE`)
         self.readers: list[threading.Thread] = []  # pass the children's stdout on
         self._previous = {}
 
@@ -136,10 +162,16 @@ class _Children:
                 except ProcessLookupError:
                     pass
 
-    def start(self, name: str, argv: list[str], signing_key: bytes | None = None) -> subprocess.Popen:
+    def start(self, name: str, argv: list[str], signing_key: bytes | None = None,
+              listening: socket.socket | None = None) -> subprocess.Popen:
         """A child; with `signing_key`, the key on a pipe it inherits, its fd number in KEY_FD_ENV:
-        never on a command line (which `ps` shows and the logs record) and never in a file."""
+        never on a command line (which `ps` shows and the logs record) and never in a file; with
+        `listening`, that socket inherited, its fd number in LISTEN_FD_ENV."""
         env = {**os.environ, PARENT_ENV: str(os.getpid()), REPORT_ENV: "1"}
+        inherited = ()
+        if listening is not None:
+            env[LISTEN_FD_ENV] = str(listening.fileno())
+            inherited = (listening.fileno(),)
         env.pop(PROGRESS_ENV, None)
         if name == "bridge" and _on_terminal():
             env[PROGRESS_ENV] = "bridge"  # the bridge knows the simulated time; it writes to our terminal
@@ -154,7 +186,7 @@ class _Children:
         old = signal.pthread_sigmask(signal.SIG_BLOCK, (signal.SIGINT, signal.SIGTERM))
         try:
             process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, env=env,
-                                       pass_fds=() if key_fd is None else (key_fd,))
+                                       pass_fds=inherited + (() if key_fd is None else (key_fd,)))
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
             if key_fd is not None:
@@ -174,12 +206,6 @@ def time_limit_note(scenario: Scenario, summary: dict, duration: float | None = 
         return None
     return (f"the time limit ({scenario.run.time_limit:g} s) ended the run before the reference was flown "
             f"(sigma reached {sigma:.2f} of {target:g} s)")
-
-
-def _wait_until_listening(bridge: subprocess.Popen, children: _Children) -> str | None:
-    """The URL the bridge listens on, once it says so (None if it ends first)."""
-    line = _wait_for_line(bridge, LISTENING, children)
-    return line[len(LISTENING):].strip() if line else None
 
 
 def _wait_for_line(process: subprocess.Popen, prefix: str, children: _Children) -> str | None:

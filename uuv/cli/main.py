@@ -63,8 +63,8 @@ def _signing(args):
     the cache), or the fresh key `uuv run` hands over on an inherited pipe; None: unsigned."""
     import os
 
+    from uuv.mavlink.handover import KEY_FD_ENV
     from uuv.mavlink.signing import (
-        KEY_FD_ENV,
         ReplayWindow,
         Signing,
         SigningError,
@@ -110,7 +110,14 @@ def _bridge(args) -> int:
 
 
 def _bridge_process(args) -> int:
+    import os
+
+    from uuv.mavlink.handover import LISTEN_FD_ENV
+    from uuv.mavlink.link import take_handed_socket
+
     from .plugins import load
+    if (handed := os.environ.pop(LISTEN_FD_ENV, None)) is not None:  # never passed on to what we start
+        take_handed_socket(handed)
     scenario = _scenario(args)
     _process_outputs(args, scenario)
     return load("bridge", "process")(scenario, args.mavlink, args.log, summary_path=args.summary,

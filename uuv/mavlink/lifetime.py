@@ -24,15 +24,13 @@ from uuv.runlog.writer import (
 from uuv.scenario import Scenario
 
 from . import exit_codes
+from .handover import PROGRESS_ENV, REPORT_ENV, WRITE_FAILURE
 from .link import Link, LinkError, exposure_warning
 from .signing import Signing
 from .timing import timing_record
 
 HEARTBEAT_PERIOD = 1.0  # s wall: MAVLink's customary rate, what ArduSub and GCSs send
-PROGRESS_ENV = "UUV_PROGRESS"  # names the process that shows progress on stderr (a terminal's)
 PROGRESS_PERIOD = 0.5  # s wall
-REPORT_ENV = "UUV_REPORT_WRITE_FAILURES"  # set by `uuv run`: say write failures to it, not to the user
-WRITE_FAILURE = "uuv write failure: "  # that report: one stdout line, then a JSON object
 WIRES = ("lean", "pymavlink")  # how the lockstep pair is coded: precompiled layouts, or pymavlink's objects
 
 

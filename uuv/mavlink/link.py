@@ -32,6 +32,7 @@ from pymavlink.dialects.v20 import ardupilotmega as dialect
 from uuv.core.errors import UserError
 
 from . import lean
+from .handover import LISTEN_FD_ENV
 from .signing import Signing
 
 DIALECT = "ardupilotmega"
@@ -178,11 +179,13 @@ class _UdpTransport:
     stream = False
 
     def __init__(self, kind: str, host: str, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        handed = _handed_over(host, port) if kind == "udpin" else None
+        self.sock = handed or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF)
         try:
             if kind == "udpin":
-                self.sock.bind((host, port))
+                if handed is None:
+                    self.sock.bind((host, port))
                 self.peer = None
             else:
                 self.sock.bind(("127.0.0.1" if host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
@@ -352,6 +355,37 @@ class _MavutilTransport:
 
     def close(self) -> None:
         self.conn.close()
+
+
+# `uuv run` binds the bridge's port itself and hands the socket over on an inherited file descriptor
+# (LISTEN_FD_ENV), so both processes start at once: the controller's first HEARTBEAT waits in the
+# queue until the bridge reads it, and nobody can take the port in between.
+_handed: list[socket.socket] = []
+
+
+def take_handed_socket(fd_text: str) -> None:
+    """Keep the bound UDP socket on descriptor `fd_text` (LISTEN_FD_ENV's value) for the next udpin
+    link on its address; a LinkError names the variable if it is no such socket."""
+    if not fd_text.isdigit():
+        raise LinkError(f"{LISTEN_FD_ENV}={fd_text!r}: not a file descriptor")
+    try:
+        sock = socket.socket(fileno=int(fd_text))
+    except OSError as e:
+        raise LinkError(f"{LISTEN_FD_ENV}={fd_text}: not an open socket ({e.strerror or e})") from None
+    if sock.family != socket.AF_INET or sock.type != socket.SOCK_DGRAM:
+        sock.detach()
+        raise LinkError(f"{LISTEN_FD_ENV}={fd_text}: not a UDP socket")
+    _handed.append(sock)
+
+
+def _handed_over(host: str, port: int) -> socket.socket | None:
+    """The handed-over socket bound to host:port (port 0: any port, as a bind would pick), taken."""
+    for sock in _handed:
+        bound_host, bound_port = sock.getsockname()
+        if port in (0, bound_port) and socket.gethostbyname(host) == bound_host:
+            _handed.remove(sock)
+            return sock
+    return None
 
 
 def _transport(url: str):

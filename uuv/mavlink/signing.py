@@ -43,7 +43,6 @@ NEW_STREAM_WINDOW = 60 * 100_000  # a new stream may start at most 60 s behind o
 UNSIGNED_ALLOWED = frozenset((mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS))
 SIGNATURE_LEN = 13
 MAX_KEY_FILE = 4096  # bytes: a key or a passphrase; anything larger is not a key file
-KEY_FD_ENV = "UUV_SIGNING_KEY_FD"  # `uuv run` -> its processes: the inherited pipe its fresh key is on
 LEASE_S = 1.0  # how far ahead of what was signed or accepted the kept window runs (see above)
 LEASE = int(LEASE_S * 100_000)  # the same in the signing clock's units (10 us)
 _MAGIC_V2 = 0xFD

@@ -24,8 +24,6 @@ CONTROLLER_SYSTEM, CONTROLLER_COMPONENT = 255, mavlink.MAV_COMP_ID_MISSIONPLANNE
 DEFAULT_BRIDGE_URL = "udpin:127.0.0.1:14560"
 DEFAULT_CONTROLLER_URL = "udpout:127.0.0.1:14560"
 # What each process prints on stdout once its endpoint is open (uuv run and the tests wait for it):
-LISTENING = "uuv bridge: listening on"
-CONNECTED = "uuv controller: talking from"
 NAN_COVARIANCE = [math.nan] + [0.0] * 20  # NaN first element: covariance unknown
 CONTROL_SLACK = 1e-6  # |controls| may exceed 1 by float32 rounding only
 QUATERNION_SLACK = 1e-3  # a float32 unit quaternion is unit to ~1e-7; more means corruption
