@@ -27,7 +27,13 @@ def command() -> int:
     except KeyboardInterrupt:
         print("uuv: interrupted while starting", file=sys.stderr)
         return 130
-    return main()
+    code = main()
+    if sys.argv[1:2] in (["run"], ["bridge"], ["controller"]):
+        # their files are closed: spare the exit's full garbage collection of every module's objects
+        # (~50 ms of each flight process's end, measured; the OS frees the memory anyway)
+        import gc
+        gc.freeze()
+    return code
 
 
 if __name__ == "__main__":

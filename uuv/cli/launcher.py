@@ -7,6 +7,7 @@ Starts `uuv bridge` (the plant FMU as a vehicle) and `uuv controller` (the law, 
 
 import json
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -249,8 +250,7 @@ def write_failure_line(failures: list[dict], out: Path, own: str | None = None) 
 def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:
     """Both exit codes; once one has ended the other gets GRACE_S (FAILED_GRACE_S if the first
     failed: it has its own timeouts, but nothing to wait for), then SIGTERM, then SIGKILL."""
-    while all(p.poll() is None for p in processes.values()):
-        time.sleep(0.05)
+    _wait_for_first(processes.values())
     grace = GRACE_S if all(p.poll() in (None, 0) for p in processes.values()) else FAILED_GRACE_S
     for p in processes.values():
         try:
@@ -263,6 +263,23 @@ def _wait(processes: dict[str, subprocess.Popen]) -> dict[str, int]:
                 p.kill()
                 p.wait()
     return {name: p.returncode for name, p in processes.items()}
+
+
+def _wait_for_first(processes) -> None:
+    """Until one of `processes` has ended: woken by its exit where the system has pidfds (Linux),
+    else polled every 50 ms (which kept the end of every run waiting 25 ms on average)."""
+    handles, woken = [], True
+    try:
+        for p in processes:
+            handles.append(os.pidfd_open(p.pid))
+    except (AttributeError, OSError):  # no pidfd_open here
+        woken = False
+    try:
+        while all(p.poll() is None for p in processes):
+            select.select(handles, [], [], 1.0) if woken else time.sleep(0.05)
+    finally:
+        for handle in handles:
+            os.close(handle)
 
 
 def _read(path: Path) -> dict:
