@@ -1,13 +1,26 @@
 """Which vehicle serves a `--profile`: the bridge side of the profile choice."""
 
+from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.signing import Signing
 from uuv.scenario import Scenario
 
-from .ardusub_vehicle import ArduSubVehicle
-from .sitl_json import SitlJsonVehicle
 from .vehicle import SimVehicle, VehicleTimeouts
 
-VEHICLES = {"sim": SimVehicle, "ardusub": ArduSubVehicle, "sitl-json": SitlJsonVehicle}
+PROFILES = ("sim", "ardusub", "sitl-json")
+
+
+def vehicle_class(profile: str) -> type[LinkedProcess]:
+    """The class of `profile`'s vehicle, its module imported only when it flies: every bridge would
+    otherwise compile and load the other profiles' modules (~20 ms of each `uuv run`'s start)."""
+    if profile == "ardusub":
+        from .ardusub_vehicle import ArduSubVehicle
+        return ArduSubVehicle
+    if profile == "sitl-json":
+        from .sitl_json import SitlJsonVehicle
+        return SitlJsonVehicle
+    if profile != "sim":
+        raise LookupError(f"no vehicle for profile {profile!r}; valid: {', '.join(PROFILES)}")
+    return SimVehicle
 
 
 def serve(scenario: Scenario, url: str, log_path, *, summary_path=None, command_timeout: float = 5.0,
@@ -16,5 +29,5 @@ def serve(scenario: Scenario, url: str, log_path, *, summary_path=None, command_
     """The `uuv bridge` process (entry point `uuv.bridge:process`); returns its exit code."""
     timeouts = VehicleTimeouts(command_timeout=command_timeout, connect_timeout=connect_timeout,
                                failsafe_exit=failsafe_exit)
-    return VEHICLES[profile](scenario, url, log_path, realtime=realtime, rate=rate, timing=timeouts,
-                             summary_path=summary_path, signing=signing, wire=wire).run()
+    return vehicle_class(profile)(scenario, url, log_path, realtime=realtime, rate=rate, timing=timeouts,
+                                  summary_path=summary_path, signing=signing, wire=wire).run()

@@ -23,6 +23,8 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from uuv.core.errors import UserError
+
 from .variables import MODEL_IDENTIFIER
 
 # `generate` is imported where it is used: its XML escaping pulls in urllib (~0.08 s), which a process
@@ -37,7 +39,7 @@ CROSS_CFLAGS = ("-std=c99", "-O2", "-shared", "-fvisibility=hidden", "-Wall", "-
 CROSS_EXTRA = "uuv-cosim[cross]"
 
 
-class FmuBuildError(RuntimeError):
+class FmuBuildError(UserError, RuntimeError):
     """The C compiler failed or is missing, or the request names something not built here; the message
     says which and what to do."""
 

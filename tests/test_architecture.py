@@ -197,3 +197,24 @@ def test_a_process_that_flies_imports_nothing_it_does_not_fly_with(process, url,
             "bad = sorted(m for m in sys.modules if m in heavy or m.startswith(tuple(h + '.' for h in heavy)))\n"
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, capture_output=True)
+
+
+LAUNCHER_HEAVY = HEAVY + ("pymavlink", "mcap", "fmpy", "fmu_src.build", "fmu_src.generate", "uuv.mavlink.link",
+                          "uuv.runlog.writer", "bridge", "controller")
+
+
+def test_uuv_run_starts_its_processes_before_loading_what_only_they_need(tmp_path):
+    """Start-up (issue 14, part 3): everything `uuv run` loads before it starts the bridge and the
+    controller delays both, so it loads neither their link (pymavlink), nor the MCAP writer, nor the
+    FMU's code: the processes load what they fly with, in parallel."""
+    code = ("import sys\nfrom uuv.cli import launcher\n"
+            "def started(*args, **kwargs):\n"
+            f"    heavy = {LAUNCHER_HEAVY!r}\n"
+            "    bad = sorted(m for m in sys.modules if m in heavy or m.startswith(tuple(h + '.' for h in heavy)))\n"
+            "    assert not bad, bad\n"
+            "    raise SystemExit(0)\n"
+            "launcher.launch = started\n"
+            "from uuv.cli.main import main\n"
+            f"main(['run', 'paper_bgf', '--duration', '0.01', '--out', {str(tmp_path / 'run')!r}])")
+    result = subprocess.run([sys.executable, "-c", code], check=False, cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr

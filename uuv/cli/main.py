@@ -186,12 +186,12 @@ def _run_outputs(args, scenario, out: Path) -> Path:
 
 def _signing_arguments(args) -> list[str]:
     """The signing options of `uuv run`, checked here, for both processes (a fresh key travels apart)."""
-    from uuv.mavlink.signing import load_key
     if args.no_signing:
         return []
     heartbeats = ["--allow-unsigned-heartbeat"] if args.allow_unsigned_heartbeat else []
     if not args.signing_key:
         return heartbeats
+    from uuv.mavlink.signing import load_key
     load_key(args.signing_key)  # a bad key file fails now, not in two processes
     return ["--signing-key", args.signing_key] + heartbeats
 
@@ -303,7 +303,10 @@ def _bench_controller(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The `uuv` command line; with `command`, only that command's part, which is all `main` needs:
+    the other commands' options import what `uuv run` and its two processes never use (the FMU
+    build, the sweep, the reports), tens of ms of each process's start."""
     p = checks.OneLineParser(
         prog="uuv",
         description="uuv-cosim: co-simulation of an astable underwater vehicle. The plant is an FMI 2.0 FMU, "
@@ -313,6 +316,20 @@ def parser() -> argparse.ArgumentParser:
         epilog="`uuv COMMAND --help` explains each command.")
     commands = p.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
+    for names, add in _COMMANDS:
+        if command is None or command in names:
+            add(commands)
+    return p
+
+
+def _add_analysis_commands(commands) -> None:
+    """report, paper, animate, export: the tools that read a run's logs."""
+    from .analysis import add_commands
+    add_commands(commands)
+
+
+def _add_fmu_command(commands) -> None:
+    """`uuv fmu build`."""
     fmu = commands.add_parser("fmu", help="the plant FMU").add_subparsers(dest="fmu_command", metavar="ACTION",
                                                                           required=True)
     build = fmu.add_parser("build", help="write UUVPlant.fmu (FMI 2.0 or 3.0 ME + CS, binaries + sources/)",
@@ -326,6 +343,9 @@ def parser() -> argparse.ArgumentParser:
                        f"{', '.join(PLATFORMS)} (default: linux64 only, cached)")
     build.set_defaults(run=_fmu_build)
 
+
+def _add_bench_command(commands) -> None:
+    """`uuv bench` and its parts."""
     speed = commands.add_parser("bench", help="benchmarks: print measured figures and ratios",
                                 description="Without WHAT: every figure of issue 14 in one run (control step, "
                                 "ping-pong, the MAVLink loop on both wires, in process, load_run, start-up, batched).")
@@ -363,6 +383,9 @@ def parser() -> argparse.ArgumentParser:
     bench_cosim.set_defaults(run=_bench_cosim)
     _add_sweep_bench(bench)
 
+
+def _add_simulate_command(commands) -> None:
+    """`uuv simulate`: the closed loop in process."""
     from uuv.scenario import shipped_scenarios
     simulate = commands.add_parser(
         "simulate", help="run a scenario's closed loop in process (controller + FMU) and print a summary",
@@ -381,7 +404,10 @@ def parser() -> argparse.ArgumentParser:
                           "to round-off)")
     simulate.set_defaults(run=_simulate)
 
-    from uuv.mavlink import wire
+
+def _add_run_command(commands) -> None:
+    """`uuv run`: the main job."""
+    from uuv.scenario import shipped_scenarios
     run = commands.add_parser(
         "run", help="the main job: fly a scenario with the bridge and the controller as two processes over MAVLink",
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -404,6 +430,10 @@ def parser() -> argparse.ArgumentParser:
     _add_live(run, serve=True, forward=False)
     run.set_defaults(run=_run)
 
+
+def _add_bridge_command(commands) -> None:
+    """`uuv bridge`: the plant as a MAVLink vehicle."""
+    from uuv.mavlink import wire
     bridge = commands.add_parser(
         "bridge", help="serve the plant FMU as a MAVLink vehicle for one run",
         description="Load the plant FMU of SCENARIO and serve it as a MAVLink vehicle. Sim profile: HEARTBEAT "
@@ -425,6 +455,10 @@ def parser() -> argparse.ArgumentParser:
     _add_live(bridge, serve=True, forward=True)
     bridge.set_defaults(run=_bridge)
 
+
+def _add_controller_command(commands) -> None:
+    """`uuv controller`: the law against a MAVLink vehicle."""
+    from uuv.mavlink import wire
     controller = commands.add_parser(
         "controller", help="run the adaptive controller against a MAVLink vehicle",
         description="Connect to a vehicle with any pymavlink connection string (udpout:HOST:PORT, udpin:HOST:PORT, "
@@ -442,10 +476,9 @@ def parser() -> argparse.ArgumentParser:
     _add_live(controller, serve=False, forward=True)
     controller.set_defaults(run=_controller)
 
-    from .analysis import add_commands
-    add_commands(commands)  # report, paper, animate, export: the tools that read a run's logs
-    _add_sweep(commands)
 
+def _add_log_command(commands) -> None:
+    """`uuv log repair`."""
     log = commands.add_parser("log", help="MCAP log tools").add_subparsers(dest="log_command", metavar="ACTION",
                                                                           required=True)
     repair = log.add_parser("repair", help="rewrite a torn MCAP log (killed writer) into a valid indexed one",
@@ -457,7 +490,7 @@ def parser() -> argparse.ArgumentParser:
     where.add_argument("-o", "--output", metavar="OUT", help="where to write the repaired file")
     where.add_argument("--in-place", action="store_true", help="replace FILE (atomically)")
     repair.set_defaults(run=_log_repair)
-    return p
+
 
 
 def _add_sweep(commands) -> None:
@@ -560,19 +593,35 @@ class _Stdout:
         return getattr(self._stream, name)
 
 
+# Who adds which command, in `uuv --help`'s order (the analysis tools name theirs: they come only
+# with the whole parser).
+_COMMANDS = (
+    (("fmu",), _add_fmu_command),
+    (("bench",), _add_bench_command),
+    (("simulate",), _add_simulate_command),
+    (("run",), _add_run_command),
+    (("bridge",), _add_bridge_command),
+    (("controller",), _add_controller_command),
+    ((), _add_analysis_commands),
+    (("sweep",), _add_sweep),
+    (("log",), _add_log_command),
+)
+
+
 def main(argv=None) -> int:
-    from fmu_src.build import FmuBuildError
     from uuv.core.errors import UserError
     if sys.stdout is sys.__stdout__ and sys.stdout is not None:
         sys.stdout = _Stdout(sys.stdout)
-    args = parser().parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    own = {name for names, _ in _COMMANDS for name in names}
+    args = parser(words[0] if words and words[0] in own else None).parse_args(words)
     if args.command in ("run", "bridge"):
         checks.require_realtime_for_rate(args, f"uuv {args.command}")
     if hasattr(args, "live_full_rate"):  # run, bridge, controller, bench cosim
         checks.require_live_for_live_options(args, _command_name(args))
     try:
         return args.run(args)
-    except (UserError, FmuBuildError, LookupError) as e:
+    except (UserError, LookupError) as e:  # FmuBuildError, PlantError, ScenarioError, ...
         print(f"{_command_name(args)}: error: {e}", file=sys.stderr)
         return 2
 
