@@ -27,8 +27,8 @@ from uuv.core.errors import UserError
 
 from .variables import MODEL_IDENTIFIER
 
-# `generate` is imported where it is used: its XML escaping pulls in urllib (~0.08 s), which a process
-# that never builds (the controller, `uuv report`) need not load.
+# `generate` is imported where it is used: a process that never builds or loads the FMU (the
+# controller, `uuv report`) need not load it.
 
 CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
           "-static-libgcc")

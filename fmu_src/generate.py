@@ -9,13 +9,25 @@ the thin API layer fmi2.c or fmi3.c and the XML differ.
 import hashlib
 import uuid
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 from . import variables as V
 
 SOURCE_DIR = Path(__file__).resolve().parent
 FMI_VERSIONS = (2, 3)
 _SHARED = ("instance.c", "instance.h", "model.c", "model.h")
+
+
+def quoteattr(text: str) -> str:
+    """`text` as a quoted XML attribute value, as `xml.sax.saxutils.quoteattr` writes it (the tests
+    hold the two to each other), without that module, which imports urllib, http and ssl: ~60 ms of
+    every bridge's start, which generates the sources to find its FMU in the cache."""
+    text = text.replace("&", "&amp;").replace(">", "&gt;").replace("<", "&lt;")
+    text = text.replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;")
+    if '"' not in text:
+        return f'"{text}"'
+    if "'" not in text:
+        return f"'{text}'"
+    return '"' + text.replace('"', "&quot;") + '"'
 
 
 def c_sources(fmi: int = 2) -> tuple[str, ...]:

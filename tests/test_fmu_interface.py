@@ -16,6 +16,7 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
 from bridge.plant import Plant, PlantError
+from fmu_src import generate
 from fmu_src.variables import VARIABLES
 from uuv.cli.main import main as uuv
 
@@ -111,6 +112,18 @@ def test_model_description_names_match_the_contract(built_fmu):
     assert [by_name[n].start for n in ("M_X", "Dl_Y", "Dq_N", "tauMax_K", "max_step")] == \
         ["215.0", "100.0", "100.0", "1000000.0", "0.001"]
     assert len(description.derivatives) == 21  # pose 7, twist 6, the eight thrusters' lag
+
+
+def test_the_xml_attributes_are_quoted_as_the_standard_library_quotes_them():
+    """The generator's own `quoteattr` (the stdlib's module imports urllib, http and ssl: ~60 ms of
+    every bridge's start) writes what `xml.sax.saxutils.quoteattr` writes, so the generated
+    modelDescription.xml, the GUID and the cache key are the same as before."""
+    from xml.sax.saxutils import quoteattr as reference
+
+    texts = ["", "plain", "a < b > c & d", 'say "hi"', "it's", "both ' and \"", "&amp; stays escaped once",
+             "tab\tnew\nline\rreturn", "M nu_dot + C(nu) nu = sat(tau)", "\u00b0C, \u00b5s"]
+    texts += [v.name for v in VARIABLES] + [v.description for v in VARIABLES]
+    assert [generate.quoteattr(t) for t in texts] == [reference(t) for t in texts]
 
 
 def test_fmu_state_get_set_continues_bit_identically(built_fmu):
