@@ -1,6 +1,9 @@
 """The controller's summary from running figures equals the one from every state, bit for bit
 (issue 11, item 8: memory flat, figures unchanged), for each shipped scenario."""
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -62,3 +65,19 @@ def test_bounded_samples_give_the_list_figures_until_full_and_stay_bounded():
     for v in values:
         small.append(v)
     assert len(small.reservoir) == 100 and small.count == 5000 and spread(small)["max"] == max(values) * 1e3
+
+
+def test_the_spread_is_numpys_median_and_percentile_without_loading_numpy_ma(tmp_path):
+    """Start-up (issue 14, part 3): np.median and np.percentile import numpy.ma (their masked-array
+    check), ~30 ms at the end of every run in each process. `spread` computes the same figures
+    from the sorted values by their arithmetic: equal to the last bit, ties and even lengths too."""
+    rng = np.random.default_rng(7)
+    for n in [*range(1, 60), 99, 100, 101, 999, 1000, 1001, 20_000]:
+        for values in (rng.exponential(1e-3, n), rng.integers(0, 4, n) * 1e-3):
+            ms = values * 1e3
+            assert spread(values) == {"median": float(np.median(ms)), "p99": float(np.percentile(ms, 99)),
+                                      "max": float(ms.max())}, n
+    code = ("import sys\nfrom uuv.mavlink.timing import spread\nspread([1e-3, 2e-3, 4e-3, 5e-3])\n"
+            "assert 'numpy.ma' not in sys.modules, 'numpy.ma was imported'")
+    child = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, cwd=tmp_path)
+    assert child.returncode == 0, child.stderr

@@ -1,5 +1,6 @@
 """Latency and jitter figures of a run, for the summaries and the logs' `timing` record."""
 
+import math
 import random
 
 import numpy as np
@@ -54,13 +55,34 @@ def spread(samples_s) -> dict[str, float | None]:
     if isinstance(samples_s, Samples):
         if not samples_s.count:
             return {"median": None, "p99": None, "max": None}
-        values = np.asarray(samples_s.reservoir) * 1e3
-        return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)),
-                "max": float(samples_s.max * 1e3)}
+        ordered = np.sort(samples_s.reservoir * 1e3)
+        return {"median": _median(ordered), "p99": _quantile(ordered, 0.99), "max": float(samples_s.max * 1e3)}
     if not len(samples_s):
         return {"median": None, "p99": None, "max": None}
-    values = np.asarray(samples_s) * 1e3
-    return {"median": float(np.median(values)), "p99": float(np.percentile(values, 99)), "max": float(values.max())}
+    ordered = np.sort(np.asarray(samples_s) * 1e3)
+    return {"median": _median(ordered), "p99": _quantile(ordered, 0.99), "max": float(ordered[-1])}
+
+
+# np.median and np.percentile would give these figures, but both first check for a masked array,
+# which imports numpy.ma: ~30 ms quiet (70-120 ms measured under load) at the end of every process's
+# run. The same values by the same arithmetic (tests/test_tracking_figures.py holds them equal):
+
+
+def _median(ordered: np.ndarray) -> float:
+    """np.median of sorted values: the middle one, or the mean of the middle two."""
+    half = len(ordered) // 2
+    return float(ordered[half]) if len(ordered) % 2 else float((ordered[half - 1] + ordered[half]) / 2)
+
+
+def _quantile(ordered: np.ndarray, q: float) -> float:
+    """np.quantile(values, q) of sorted values, its default ("linear") method: the virtual index
+    (n - 1) q, and numpy's lerp between its neighbours (from the upper one when the weight >= 0.5)."""
+    at = (len(ordered) - 1) * q
+    below = math.floor(at)
+    if at >= len(ordered) - 1:
+        return float(ordered[-1])
+    a, b, weight = float(ordered[below]), float(ordered[below + 1]), at - below
+    return b - (b - a) * (1 - weight) if weight >= 0.5 else a + (b - a) * weight
 
 
 def timing_record(figures: dict[str, dict]) -> dict[str, str]:
