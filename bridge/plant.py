@@ -2,7 +2,8 @@
 
 A thin layer over fmpy's `FMU2Slave` for the rest of the project: value references and ctypes
 buffers are made once, a step is one setReal (wrench, or in thruster mode the eight commands), one
-doStep and one getReal (every output a controller or a log needs), and any FMU error is raised as
+doStep and one getReal (every output a controller or a log needs), called as the C functions fmpy
+loaded (its argument types) without its Python wrappers (`_fmi`), and any FMU error is raised as
 `PlantError` carrying the message the FMU logged, which names the culprit. Thruster commands beyond
 full scale (|c| > 1) are clamped here and counted in `clamped_commands`: bad input at run time is
 counted, never raised.
@@ -35,6 +36,8 @@ from fmu_src.variables import AXES, INPUT_MODES, MODEL_IDENTIFIER, N_THRUSTERS, 
 from uuv.core.errors import UserError
 
 STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+WARNING = 1  # fmi2Warning: a status above it is a failure (as fmpy's check)
+STEP_FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")  # the calls of a step, by their C names
 
 
 class PlantError(UserError, RuntimeError):
@@ -130,6 +133,7 @@ class Plant:
                     raise ValueError(f"{prefix} must have {len(names)} values, got shape {given.shape}")
                 start.update(zip(names, given))
         self._call(self._fmu.instantiate, callbacks=self._callbacks)
+        self._set_real, self._do_step, self._get_real = self._fmi()
         try:
             self._call(self._fmu.setupExperiment, startTime=start_time)
             self.set(start)
@@ -162,8 +166,21 @@ class Plant:
         if getattr(self._fmu, "component", None) is not None:  # not instantiated: nothing to read
             self._error_code = self._fmu.getInteger([VR["error_code"]])[0]
 
+    def _fmi(self) -> tuple:
+        """fmi2SetReal, fmi2DoStep and fmi2GetReal as fmpy loaded them from the FMU's library (its
+        ctypes argument types): a step calls them straight, without fmpy's two Python layers per call
+        (`FMU2Slave.fmi2DoStep` -> `_call`) and ours (`_call`): a set_wrench + step 1.09-1.18x cheaper
+        (16.8 -> 14.3-14.6 us, side by side at a load average of 7). `_checked` raises what `_call` would."""
+        return tuple(getattr(self._fmu.dll, name) for name in STEP_FUNCTIONS)  # ctypes keeps fmpy's objects
+
+    def _checked(self, status: int, call: int, mark: int) -> None:
+        """PlantError if a step's call (`STEP_FUNCTIONS[call]`) failed, as `_call` raises it."""
+        if status > WARNING:
+            raise self.failure(STEP_FUNCTIONS[call], status, mark)
+
     def _read_outputs(self):
-        self._call(self._fmu.fmi2GetReal, self._fmu.component, self._vr_out, STEP_OUTPUTS, self._out)
+        mark = len(self.messages)
+        self._checked(self._get_real(self._fmu.component, self._vr_out, STEP_OUTPUTS, self._out), 2, mark)
 
     # -- the interface ---------------------------------------------------------------------
     def set(self, values: Mapping[str, float]) -> None:
@@ -182,7 +199,8 @@ class Plant:
             raise PlantError("set_wrench: this plant is in thruster mode (input_mode = 1); give it thruster "
                              "commands with set_thrust_commands")
         self._tau_view[:] = tau
-        self._call(self._fmu.fmi2SetReal, self._fmu.component, self._vr_tau, 6, self._tau)
+        mark = len(self.messages)
+        self._checked(self._set_real(self._fmu.component, self._vr_tau, 6, self._tau), 0, mark)
 
     def set_thrust_commands(self, commands) -> None:
         """The eight thruster commands, normalised -1..1 (ArduSub's (pwm - 1500) / 400); beyond full
@@ -196,12 +214,14 @@ class Plant:
         if np.any(np.abs(commands) > 1.0):
             self.clamped_commands += 1
         np.clip(commands, -1.0, 1.0, out=self._tau_view)  # NaN passes through: the FMU refuses it
-        self._call(self._fmu.fmi2SetReal, self._fmu.component, self._vr_tau, N_THRUSTERS, self._tau)
+        mark = len(self.messages)
+        self._checked(self._set_real(self._fmu.component, self._vr_tau, N_THRUSTERS, self._tau), 0, mark)
 
     def set_current(self, current_ned) -> None:
         """The current (NED, m/s) over the next steps: one setReal on preallocated buffers, as the wrench."""
         self._current_view[:] = current_ned
-        self._call(self._fmu.fmi2SetReal, self._fmu.component, self._vr_current, 3, self._current)
+        mark = len(self.messages)
+        self._checked(self._set_real(self._fmu.component, self._vr_current, 3, self._current), 0, mark)
 
     def c_step(self) -> CStep:
         """This instance's C entry points and buffers, for a compiled loop that steps many plants at
@@ -217,7 +237,8 @@ class Plant:
 
     def step(self, h: float) -> np.ndarray:
         """Advance by h seconds; returns the refreshed `outputs` (states, Euler, applied wrench, nu_dot)."""
-        self._call(self._fmu.fmi2DoStep, self._fmu.component, self.time, h, 1)
+        mark = len(self.messages)
+        self._checked(self._do_step(self._fmu.component, self.time, h, 1), 1, mark)
         self.time += h
         self._read_outputs()
         return self.outputs
