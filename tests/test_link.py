@@ -130,6 +130,8 @@ def test_sequence_gaps_are_counted_but_duplicates_and_late_frames_are_not():
     ([math.nan, 0, 0, 0, 0, 0], "non_finite"),
     ([0, math.inf, 0, 0, 0, 0], "non_finite"),
     ([0, 0, 1.5, 0, 0, 0], "out_of_range"),
+    ([math.inf, -math.inf, 0, 0, 0, 0], "non_finite"),  # infinities that cancel in a sum: still refused
+    ([1e308, 1e308, 0, 0, 0, 0], "out_of_range"),  # finite, though their sum overflows: out of range, as before
 ])
 def test_bad_commands_raise_wire_errors_with_a_reason(controls, reason):
     message = mavlink.MAVLink_hil_actuator_controls_message(5, controls + [0.0] * 10,
@@ -154,6 +156,31 @@ def test_a_corrupt_odometry_is_refused():
         with pytest.raises(wire.WireError) as error:
             wire.state_from_odometry(bad)
         assert error.value.reason == reason
+
+
+@pytest.mark.parametrize("values, reason", [
+    ({"vx": math.inf, "vy": -math.inf}, "non_finite"),  # their sum is NaN, the check's shortcut must not pass them
+    ({"x": 1e308, "y": 1e308}, "out_of_range"),  # finite terms whose sum overflows: judged by the bounds, as before
+    ({"rollspeed": -math.inf}, "non_finite"),
+])
+def test_the_finite_check_of_a_state_refuses_what_the_term_by_term_check_did(values, reason):
+    bad = wire.odometry(7, [1, 2, 3], [1, 0, 0, 0], [0] * 6)
+    for field, value in values.items():
+        setattr(bad, field, value)
+    with pytest.raises(wire.WireError) as error:
+        wire.state_from_odometry(bad)
+    assert error.value.reason == reason
+    with pytest.raises(wire.WireError) as error:  # the ArduSub profile's check, with its conversions
+        wire.check_state("test", [bad.x, bad.y, bad.z], bad.q, [bad.vx, bad.vy, bad.vz],
+                         np.array([bad.rollspeed, bad.pitchspeed, bad.yawspeed]))
+    assert error.value.reason == reason
+
+
+def test_a_state_from_odometry_is_its_fields_as_float64_vectors():
+    message = wire.odometry(7, [1, 2, 3], [0.6, 0, 0, 0.8], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    t_usec, pos, quat, nu = wire.state_from_odometry(message)
+    assert t_usec == 7 and all(v.dtype == np.float64 and v.flags.c_contiguous for v in (pos, quat, nu))
+    assert (pos.tolist(), quat.tolist(), nu.tolist()) == ([1, 2, 3], [0.6, 0, 0, 0.8], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
 
 
 def test_bad_urls_and_busy_ports_give_clear_errors():

@@ -79,8 +79,9 @@ def state_from_odometry(msg) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
         raise WireError("bad_frame", f"ODOMETRY frames {msg.frame_id}/{msg.child_frame_id}, expected LOCAL_NED/BODY_FRD")
     pos, quat = [msg.x, msg.y, msg.z], list(msg.q)
     velocity, omega = [msg.vx, msg.vy, msg.vz], [msg.rollspeed, msg.pitchspeed, msg.yawspeed]
-    check_state("ODOMETRY", pos, quat, velocity, omega)
-    return msg.time_usec, np.array(pos, dtype=float), np.array(quat, dtype=float), np.array(velocity + omega, dtype=float)
+    _check_numbers("ODOMETRY", pos, quat, velocity, omega)  # a decoded message's fields are numbers already
+    state = np.array(pos + quat + velocity + omega, dtype=float)  # one array, viewed as three
+    return msg.time_usec, state[:3], state[3:7], state[7:]
 
 
 def check_state(source: str, pos, quat, velocity, omega) -> None:
@@ -89,8 +90,16 @@ def check_state(source: str, pos, quat, velocity, omega) -> None:
     WireError unless all is finite, the quaternion is unit and the motion is a vehicle's. The
     bounds are on norms, so a velocity given in NED or in body axes is judged alike. Plain floats
     and `math` (these are 3- and 4-vectors): ~2 us, where numpy's calls cost ~25 us a state."""
-    pos, quat, velocity, omega = (list(map(float, x)) for x in (pos, quat, velocity, omega))
-    if not all(map(math.isfinite, pos + quat + velocity + omega)):
+    _check_numbers(source, *(list(map(float, x)) for x in (pos, quat, velocity, omega)))
+
+
+def _check_numbers(source: str, pos: list, quat: list, velocity: list, omega: list) -> None:
+    """`check_state` of lists of Python numbers. A finite sum says every term is finite (a NaN or an
+    infinity makes any sum NaN or infinite), so only a state that fails it is looked at term by term
+    (an overflowing sum of finite terms then passes on to the bounds, as before); with the conversions
+    `check_state` makes, which a decoded ODOMETRY does not need, it cost 2.4x as much (side by side)."""
+    if not math.isfinite(sum(pos) + sum(quat) + sum(velocity) + sum(omega)) and not all(
+            map(math.isfinite, pos + quat + velocity + omega)):
         raise WireError("non_finite", f"{source} carries NaN or Inf")
     if abs(math.hypot(*quat) - 1.0) > QUATERNION_SLACK:
         raise WireError("out_of_range", f"{source} quaternion norm {math.hypot(*quat):.6f} is not 1")
@@ -118,19 +127,19 @@ def _actuator_controls(time_usec: int, controls: list[float], mode: int) -> mavl
 def commands_from_actuator_controls(msg, n: int = N_THRUSTERS) -> np.ndarray:
     """controls[0:n] of a HIL_ACTUATOR_CONTROLS, each in [-1, 1] (zero when disarmed), or WireError.
     Its time is checked by the caller, who knows which step it waits for."""
-    controls = [float(c) for c in msg.controls[:n]]
-    if not all(map(math.isfinite, controls)):
-        raise WireError("non_finite", f"HIL_ACTUATOR_CONTROLS controls {controls}")
+    controls = msg.controls[:n]
+    if not math.isfinite(sum(controls)) and not all(map(math.isfinite, controls)):  # see _check_numbers
+        raise WireError("non_finite", f"HIL_ACTUATOR_CONTROLS controls {[float(c) for c in controls]}")
     if max(map(abs, controls), default=0.0) > 1.0 + CONTROL_SLACK:
-        raise WireError("out_of_range", f"HIL_ACTUATOR_CONTROLS controls {controls} outside [-1, 1]")
+        raise WireError("out_of_range", f"HIL_ACTUATOR_CONTROLS controls {[float(c) for c in controls]} outside [-1, 1]")
     if not msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
         return np.zeros(n)  # a disarmed controller asks for the actuators to stop
-    return np.array(controls)
+    return np.array(controls, dtype=float)
 
 
 def wrench_from_actuator_controls(msg, full_scale) -> np.ndarray:
     """The wrench a HIL_ACTUATOR_CONTROLS asks for: controls[0:6] times full scale (zero when disarmed)."""
-    return commands_from_actuator_controls(msg, 6) * np.asarray(full_scale, dtype=float)
+    return commands_from_actuator_controls(msg, 6) * full_scale
 
 
 def reference_report(time_usec: int, pos, pos_dot, quat, omega) -> tuple:
