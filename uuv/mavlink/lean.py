@@ -100,16 +100,19 @@ def thruster_actuator_controls(time_usec: int, commands, mode: int = mavlink.MAV
                     + _THRUSTER_CONTROLS_REST + bytes((mode,)))
 
 
-def _fields(cls) -> tuple:
-    """Per field in constructor order, its slice of the unpacked tuple and whether it is a list
-    (as `decode` makes them: arrays longer than one)."""
+def _arguments_of(cls):
+    """The constructor's arguments from the unpacked payload, in constructor order (arrays longer than
+    one as lists, as `decode` makes them): one expression compiled per class, as pymavlink's own
+    generated code reads its fields; a loop over the layout cost 1.8-2.4x as much (ODOMETRY: 3.1-3.2
+    against 1.3-1.75 us, side by side)."""
     starts, at = {}, 0
     for name, length in zip(cls.ordered_fieldnames, cls.lengths):
         starts[name], at = (at, length), at + length
-    return tuple((starts[name][0], starts[name][0] + starts[name][1], starts[name][1] > 1) for name in cls.fieldnames)
+    parts = [f"list(v[{a}:{a + n}])" if n > 1 else f"v[{a}]" for a, n in (starts[name] for name in cls.fieldnames)]
+    return eval(f"lambda v: [{', '.join(parts)}]")  # built from integers of pymavlink's tables only
 
 
-_LAYOUTS = {cls.id: (cls, cls.unpacker, cls.unpacker.size, bytes((cls.crc_extra,)), _fields(cls)) for cls in LEAN}
+_LAYOUTS = {cls.id: (cls, cls.unpacker, cls.unpacker.size, bytes((cls.crc_extra,)), _arguments_of(cls)) for cls in LEAN}
 
 
 def _parsed(frame: bytes):
@@ -121,7 +124,7 @@ def _parsed(frame: bytes):
     layout = _LAYOUTS.get(msgid)
     if layout is None:
         return None
-    cls, unpacker, size, extra, fields = layout
+    cls, unpacker, size, extra, _ = layout
     mlen, flags = frame[1], frame[2]
     signature = SIGNATURE_LEN if flags & mavlink.MAVLINK_IFLAG_SIGNED else 0
     if mlen != len(frame) - (12 + signature):
@@ -145,13 +148,8 @@ def unpacked(frame: bytes):
     parsed = _parsed(frame)
     if parsed is None:
         return None
-    (cls, _, _, _, fields), values = parsed[:2]
-    return cls, _arguments(fields, values)
-
-
-def _arguments(fields, values) -> list:
-    """The constructor's arguments from the unpacked payload (arrays longer than one as lists)."""
-    return [list(values[a:b]) if array else values[a] for a, b, array in fields]
+    (cls, _, _, _, arguments), values = parsed[:2]
+    return cls, arguments(values)
 
 
 def decode(frame: bytes):
@@ -160,8 +158,8 @@ def decode(frame: bytes):
     parsed = _parsed(frame)
     if parsed is None:
         return None
-    (cls, _, _, _, fields), values, crc, signature = parsed
-    message = cls(*_arguments(fields, values))
+    (cls, _, _, _, arguments), values, crc, signature = parsed
+    message = cls(*arguments(values))
     message._signed = False  # as a decoder without the key says; the link's `signed` tells
     message._msgbuf = msgbuf = bytearray(frame)
     message._payload = msgbuf[6:-(2 + signature)]
