@@ -62,6 +62,12 @@ def plant_state_message(sim_ns: int, time: float, outputs: np.ndarray, current: 
             "nu_dot": outputs[OUT_NU_DOT], "euler": outputs[OUT_EULER], "current": current, "error_code": error_code}
 
 
+def plant_wrench_message(sim_ns: int, time: float, requested: np.ndarray, outputs: np.ndarray) -> dict:
+    """`/plant/wrench` of the step from `time`: the wrench asked for, and as applied (`outputs`: a copy
+    of the FMU's outputs after that step)."""
+    return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED]}
+
+
 @dataclass(frozen=True)
 class Command:
     time_usec: int
@@ -185,8 +191,7 @@ class SimVehicle(LinkedProcess):
         self.plant.step(self.dt)
         if self.ocean.varying:
             self.current = self.ocean.advance().tolist()
-        self._wrench_log = ({"time": self.k * self.dt, "requested": requested, "applied": self.plant.outputs[OUT_TAU_APPLIED].copy()},
-                            self.sim_ns())
+        self._wrench_log = (self.k, requested)  # logged with the next state's copy of the outputs, after its send
         if self.thrusters:
             self.log.publish("/plant/thrusters", {"time": self.k * self.dt, "commands": command,
                                                   "thrust": self.plant.outputs[OUT_THRUST]}, self.sim_ns())
@@ -227,11 +232,11 @@ class SimVehicle(LinkedProcess):
             self.log.publish("/sensors/measured", {"time": self.k * self.dt, "pos": self.measured[0],
                                                    "quat": self.measured[1], "nu": self.measured[2],
                                                    "fresh": list(self.sensors.fresh)}, sim_ns)
+        outputs = out.copy()  # one copy of the outputs now, the messages built from it while waiting
         if self._wrench_log is not None:  # the last step's, logged after the new state is out
-            self.log.publish("/plant/wrench", *self._wrench_log)
-            self._wrench_log = None
-        self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, out.copy(), self.current,
-                               self.plant.error_code)  # one copy of the outputs now, the message while waiting
+            self._publish_wrench(outputs)
+        self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, outputs, self.current,
+                               self.plant.error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
             self.log.vehicle_pose(sim_ns, pos, quat)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
@@ -240,6 +245,13 @@ class SimVehicle(LinkedProcess):
             self._next_counters_ns = sim_ns + COUNTERS_PERIOD_NS
         self._heartbeat()
         return sent
+
+    def _publish_wrench(self, outputs: np.ndarray) -> None:
+        """The last step's /plant/wrench (`outputs`: a copy of the FMU's outputs after it)."""
+        k, requested = self._wrench_log
+        self._wrench_log = None
+        self.log.publish_built("/plant/wrench", wire.usec(k * self.dt) * 1000, plant_wrench_message, k * self.dt,
+                               requested, outputs)
 
     def _command_lockstep(self, sent: float):
         """The wrench commanded for this step, DISARMED, or None after the failsafe. While waiting the
@@ -431,7 +443,7 @@ class SimVehicle(LinkedProcess):
 
     def _last_words(self, code: int) -> None:
         if self._wrench_log is not None:
-            self.log.publish("/plant/wrench", *self._wrench_log)
+            self._publish_wrench(self.plant.outputs.copy())
         if self._path:
             self.log.scene(self.sim_ns(), list(self._path))
         if self.peer is not None:
