@@ -26,6 +26,7 @@ The reference modules stay the readable definition of the law; this file must fo
 """
 
 import os
+from operator import itemgetter
 
 import numpy as np
 
@@ -90,16 +91,25 @@ class RowState:
     controller process logs and sums each step: building a ControllerState from the row costs a
     dict of ~26 conversions and a dataclass a step; reading the ~9 fields used costs an index each."""
 
-    __slots__ = ("_row", "_layout")
+    __slots__ = ("_row", "_layout", "_getters")
 
-    def __init__(self, row: np.ndarray, layout: dict):
+    def __init__(self, row: np.ndarray, layout: dict, getters: dict | None = None):
         self._row, self._layout = row, layout
+        self._getters = {} if getters is None else getters  # shared by one law's rows: made once per tuple of names
 
     def __getattr__(self, name: str):
         try:
             return self._row[self._layout[name]]
         except KeyError:
             raise AttributeError(name) from None
+
+    def fields(self, names: tuple) -> tuple:
+        """The values of `names` (two or more) at once: one `operator.itemgetter` over the row, where an
+        attribute each goes through `__getattr__` (~0.9 us each: /controller/state's 17 were ~15 us)."""
+        getter = self._getters.get(names)
+        if getter is None:
+            getter = self._getters[names] = itemgetter(*(self._layout[name] for name in names))
+        return getter(self._row)
 
 
 def row_length(n: int) -> int:
@@ -242,6 +252,7 @@ class FastLaw:
         self.att_history = np.zeros((att_hist, 4))
         self.row = np.zeros(row_length(n))
         self.layout = row_layout(n)
+        self._getters = {}  # RowState.fields' getters over this layout
         self._arrays = (self.ci, self.cf, self.st, self.a_hat, self.a0, self.lower, self.upper, self.P_inverse,
                         self.W_velocity, self.Y_velocity, self.nav_P, self.history, self.att_P, self.att_history,
                         self.allocation, self.row)  # the kernel's, in order
@@ -259,7 +270,7 @@ class FastLaw:
 
     def last_step(self) -> "RowState":
         """The last step's fields by name over a copy of the row, without building a ControllerState."""
-        return RowState(self.row.copy(), self.layout)
+        return RowState(self.row.copy(), self.layout, self._getters)
 
     def output(self) -> np.ndarray:
         """What `Controller.update` returns: the applied wrench, or in thruster mode the commands."""

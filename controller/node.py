@@ -21,6 +21,8 @@ the configuration, their state does not move, and `state` is built from the kern
 
 import math
 from dataclasses import dataclass
+from functools import cache
+from operator import attrgetter
 
 import numpy as np
 
@@ -73,6 +75,15 @@ class ControllerState:
     pos_raw: np.ndarray  # the measurement as given (= pos without the navigation filter)
     nu_raw: np.ndarray
     navigation_sigma: np.ndarray  # the filter's standard deviations of p and v (6), 0 without it
+
+    def fields(self, names: tuple) -> tuple:
+        """The values of `names` (two or more) at once, as `fast.RowState.fields` gives them."""
+        return _getter(names)(self)
+
+
+@cache
+def _getter(names: tuple) -> attrgetter:
+    return attrgetter(*names)
 
 
 def trajectory_from(scenario: Scenario):

@@ -31,19 +31,28 @@ from .node import Controller, ControllerInputError
 SCENE_POINTS = 400  # reference path samples drawn in /scene
 
 
+STATE_FIELDS = ("time", "sigma", "sigma_dot", "sigma_ddot", "pos_desired", "quat_desired", "nu_desired", "nu_r",
+                "pos_error", "quat_error", "s", "a_hat", "P_norm", "forgetting", "e1", "margin", "tau_requested")
+NAVIGATION_FIELDS = ("time", "pos_raw", "nu_raw", "pos", "nu", "navigation_sigma")
+TRACKING_FIELDS = ("time", "pos_error", "attitude_error", "tau_requested", "tau_applied", "margin", "sigma",
+                   "sigma_dot", "a_hat")  # what `TrackingFigures.add` takes, by name
+
+
 def state_message(sim_ns: int, s) -> dict:
-    """`/controller/state` of one step `s` (ControllerState fields by name)."""
-    return {"time": s.time, "sigma": s.sigma, "sigma_dot": s.sigma_dot, "sigma_ddot": s.sigma_ddot,
-            "pos_d": s.pos_desired, "quat_d": s.quat_desired, "pos_dot_d": Rquat(s.quat_desired) @ s.nu_desired[:3],
-            "omega_d": s.nu_desired[3:], "nu_r": s.nu_r, "pos_err": s.pos_error, "quat_err": s.quat_error,
-            "s": s.s, "a_hat": s.a_hat, "P_norm": s.P_norm, "lambda": s.forgetting, "e1": s.e1,
-            "margin": s.margin, "tau": s.tau_requested}
+    """`/controller/state` of one step `s` (a ControllerState, or the fast kernel's row by name)."""
+    (time, sigma, sigma_dot, sigma_ddot, pos_d, quat_d, nu_d, nu_r, pos_err, quat_err, s_, a_hat, P_norm, forgetting,
+     e1, margin, tau) = s.fields(STATE_FIELDS)
+    return {"time": time, "sigma": sigma, "sigma_dot": sigma_dot, "sigma_ddot": sigma_ddot, "pos_d": pos_d,
+            "quat_d": quat_d, "pos_dot_d": Rquat(quat_d) @ nu_d[:3], "omega_d": nu_d[3:], "nu_r": nu_r,
+            "pos_err": pos_err, "quat_err": quat_err, "s": s_, "a_hat": a_hat, "P_norm": P_norm, "lambda": forgetting,
+            "e1": e1, "margin": margin, "tau": tau}
 
 
 def navigation_message(sim_ns: int, s) -> dict:
     """`/controller/navigation` of one step `s`: the measurement as given against the filter's."""
-    return {"time": s.time, "pos_raw": s.pos_raw, "nu_raw": s.nu_raw, "pos": s.pos, "nu": s.nu,
-            "pos_sigma": s.navigation_sigma[:3], "velocity_sigma": s.navigation_sigma[3:]}
+    time, pos_raw, nu_raw, pos, nu, sigma = s.fields(NAVIGATION_FIELDS)
+    return {"time": time, "pos_raw": pos_raw, "nu_raw": nu_raw, "pos": pos, "nu": nu, "pos_sigma": sigma[:3],
+            "velocity_sigma": sigma[3:]}
 
 
 @dataclass
@@ -293,9 +302,7 @@ class ControllerProcess(LinkedProcess):
         if sim_ns >= self._next_pose_ns:  # as the bridge's /vehicle/pose: 25 Hz is plenty for the 3D view
             self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
-        self.tracking.add(time=s.time, pos_error=s.pos_error, attitude_error=s.attitude_error,
-                          tau_requested=s.tau_requested, tau_applied=s.tau_applied, margin=s.margin, sigma=s.sigma,
-                          sigma_dot=s.sigma_dot, a_hat=s.a_hat)
+        self.tracking.add(**dict(zip(TRACKING_FIELDS, s.fields(TRACKING_FIELDS))))
 
     def _heartbeat_message(self, active: bool):
         return wire.heartbeat(vehicle=False, active=active)

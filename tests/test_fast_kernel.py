@@ -428,6 +428,25 @@ def test_the_state_is_built_on_demand_with_its_own_arrays():
     assert controller.sigma == pytest.approx(0.01)
 
 
+def test_a_rows_fields_read_at_once_are_its_fields_by_name_and_log_the_same_messages():
+    """`RowState.fields` (one getter over the row) gives what attribute access gives, and the
+    controller's /controller/state and /controller/navigation built from the row by it are, byte for
+    byte, those built from the ControllerState of the same step (`fast.state()`, read by attribute)."""
+    from controller.process import NAVIGATION_FIELDS, STATE_FIELDS, navigation_message, state_message
+    from uuv.runlog.writer import encode_json
+    controller = Controller(fast("current_spiral_extended"))  # navigation filter on: both topics
+    for k in range(30):
+        controller.update(0.01 * k, np.array([0.01 * k, 0.0, 0.2]), np.array([0.6, 0.0, 0.0, 0.8]), np.full(6, 0.01))
+    row, state = controller.last_step(), controller.state
+    names = tuple(fast_layout.row_layout(controller.n_parameters))
+    for got, by_name in zip(row.fields(names), (getattr(row, name) for name in names)):
+        assert np.array_equal(got, by_name)
+    assert [np.array_equal(a, b) for a, b in zip(row.fields(STATE_FIELDS), state.fields(STATE_FIELDS))] == [True] * 17
+    for build in (state_message, navigation_message):
+        assert encode_json(build(0, row)) == encode_json(build(0, state))
+    assert len(NAVIGATION_FIELDS) == 6
+
+
 # --- the gain measured every k steps ([controller] gain_check_every) --------------------------------------
 
 @pytest.mark.parametrize("kernel", ["reference", "fast"])
