@@ -447,7 +447,8 @@ class Link:
 
     def _take(self, data: bytes, messages: list) -> None:
         valid, reasons = self.splitter.feed(data)
-        self.rejected.update(reasons[:1] if not self.transport.stream else reasons)
+        if reasons:  # Counter.update of nothing still costs ~0.6 us, twice a lockstep step
+            self.rejected.update(reasons[:1] if not self.transport.stream else reasons)
         if not valid:
             return
         self.last_receive_wall = time.monotonic()
