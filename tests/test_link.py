@@ -183,6 +183,21 @@ def test_a_state_from_odometry_is_its_fields_as_float64_vectors():
     assert (pos.tolist(), quat.tolist(), nu.tolist()) == ([1, 2, 3], [0.6, 0, 0, 0.8], [0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
 
 
+def test_one_receive_reads_every_datagram_the_peer_has_queued(pair):
+    """The peer's queue is read while it holds datagrams (its poll says so), then left: a burst
+    comes in one receive, and nothing is lost or left behind."""
+    vehicle, controller, _, _ = pair
+    controller.send(wire.heartbeat(vehicle=False))
+    vehicle.reply_to(receive_one(vehicle)[0].address)
+    assert vehicle.transport.isolated and not vehicle.transport.peer_waiting()
+    for k in range(5):
+        controller.send(wire.actuator_controls(k, np.zeros(6), np.ones(6)))
+    wait_for(vehicle.transport.peer_waiting, "the first of the burst", timeout=5.0)
+    time.sleep(0.05)  # all five queued
+    assert [m.time_usec for m in vehicle.receive(0.05)] == [0, 1, 2, 3, 4]
+    assert not vehicle.transport.peer_waiting() and vehicle.receive(0.01) == []
+
+
 def test_bad_urls_and_busy_ports_give_clear_errors():
     with pytest.raises(LinkError, match="needs HOST:PORT"):
         Link("udpin:nowhere", system=1, component=1)

@@ -194,6 +194,7 @@ class _UdpTransport:
         self.listening = kind == "udpin"
         self.last_sender = None
         self._peer_sock: socket.socket | None = None  # the latched peer's own queue
+        self._peer_poll = None  # a poll object on it: `peer_waiting`
         self.drops = _KernelDrops(self.sock)
 
     def fileno(self) -> int:
@@ -240,7 +241,10 @@ class _UdpTransport:
         return data
 
     def peer_waiting(self) -> bool:
-        return self._peer_sock is not None and bool(select.select([self._peer_sock], [], [], 0)[0])
+        """Whether the latched peer's queue holds a datagram: a poll object made once, 1.7 us against
+        3.7 for `select` and 4.9 for the read that fails with EAGAIN (side by side, loaded), which the
+        lockstep loop would otherwise make after each datagram of the peer's."""
+        return self._peer_poll is not None and bool(self._peer_poll.poll(0))
 
     def reply_to(self, address) -> None:
         """Latch `address` as the peer: replies go there, and its datagrams get a queue of their own."""
@@ -257,7 +261,7 @@ class _UdpTransport:
         if self._peer_sock is not None:
             self.drops.forget(self._peer_sock)
             self._peer_sock.close()
-            self._peer_sock = None
+            self._peer_sock = self._peer_poll = None
         peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 1)
@@ -269,6 +273,8 @@ class _UdpTransport:
             peer.setblocking(False)
             self.drops.watch(peer)
             self._peer_sock = peer
+            self._peer_poll = select.poll()
+            self._peer_poll.register(peer, select.POLLIN)
         except (OSError, AttributeError):
             peer.close()
         finally:
@@ -423,6 +429,8 @@ class Link:
             if (data := transport.read_peer()) is None:
                 break
             self._take(data, messages)
+            if not transport.peer_waiting():
+                break  # its queue is empty: no read that can only fail with EAGAIN (~3 us a receive)
         if quiet:
             return messages  # nobody else had written: no read that can only fail (~3 us a step, both ends)
         budget = min(BUDGET, self._strangers_allowed()) if transport.isolated else BUDGET
