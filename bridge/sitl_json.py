@@ -56,7 +56,7 @@ from uuv.mavlink.timing import spread
 from uuv.runlog.topics import POSE_PERIOD_NS
 
 from .json_physics import DEFAULT_PORT, PacketError, decode_servo_packet, state_json
-from .plant import PlantError, plant_from_scenario
+from .plant import plant_from_scenario
 from .vehicle import COUNTERS_PERIOD_NS, VehicleTimeouts, plant_state_message
 
 DEFAULT_URL = f"udpin:127.0.0.1:{DEFAULT_PORT}"
@@ -157,7 +157,6 @@ class SitlJsonVehicle(LinkedProcess):
 
     name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, LISTENING
     profile = "sitl-json"
-    user_errors = (PlantError, LinkError, SitlJsonError)
 
     def __init__(self, scenario, url, log_path, *, realtime: bool = False, rate: float = 1.0,
                  timing: VehicleTimeouts | None = None, summary_path=None, signing=None, wire: str = "lean"):

@@ -42,13 +42,12 @@ from uuv.core.sensors import sensors_from
 from uuv.mavlink import exit_codes, lean, wire
 from uuv.mavlink.handover import LISTENING
 from uuv.mavlink.lifetime import LinkedProcess
-from uuv.mavlink.link import LinkError
 from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Samples, spread
 from uuv.runlog.topics import POSE_PERIOD_NS
 from uuv.scenario import Scenario
 
-from .plant import PlantError, plant_from_scenario
+from .plant import plant_from_scenario
 
 COUNTERS_PERIOD_NS = 1_000_000_000  # /counters once per simulated second
 SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) every 5 simulated s
@@ -101,7 +100,6 @@ class SimVehicle(LinkedProcess):
     (`ardusub_vehicle.ArduSubVehicle`) changes what is said on the wire, not the run around it."""
 
     name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, LISTENING
-    user_errors = (PlantError, LinkError)
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
                  timing: VehicleTimeouts | None = None, summary_path=None, signing: Signing | None = None,

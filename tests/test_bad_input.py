@@ -95,3 +95,16 @@ def test_a_run_ended_by_its_time_limit_says_so_and_fails(tmp_path):
     assert summary(tmp_path / "run" / "summary.json")["ended_by"].startswith("the time limit")
     simulated = subprocess.run(uuv("simulate", path), capture_output=True, text=True, timeout=120)
     assert "note: the time limit (0.5 s) ended the run" in simulated.stdout
+
+
+def test_a_bridge_that_cannot_build_its_fmu_says_so_in_one_line(tmp_path):
+    """No C compiler and no FMU in the cache (a fresh machine): the bridge's FMU build fails. That is
+    the user's to fix (the message says how), so one line and exit 2, as `uuv simulate` says it; it was
+    an "internal error" with a traceback (FmuBuildError was not among the bridge's user errors)."""
+    import os
+    env = dict(os.environ, CC=str(tmp_path / "no-such-cc"), UUV_COSIM_CACHE=str(tmp_path / "cache"))
+    done = subprocess.run(uuv("bridge", "--scenario", "paper_bgf", "--log", tmp_path / "bridge.mcap", "--summary",
+                              tmp_path / "bridge.json"), capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 2, done.stderr
+    assert "Traceback" not in done.stderr and "no C compiler" in done.stderr, done.stderr
+    assert summary(tmp_path / "bridge.json")["outcome"].startswith("error: no C compiler")

@@ -14,6 +14,7 @@ import traceback
 from collections import Counter
 from pathlib import Path
 
+from uuv.core.errors import UserError
 from uuv.runlog.writer import (
     LogWriteError,
     RunLog,
@@ -25,7 +26,7 @@ from uuv.scenario import Scenario
 
 from . import exit_codes
 from .handover import PROGRESS_ENV, REPORT_ENV, WRITE_FAILURE
-from .link import Link, LinkError, exposure_warning
+from .link import Link, exposure_warning
 from .signing import Signing
 from .timing import timing_record
 
@@ -40,7 +41,6 @@ class LinkedProcess:
     component: int
     announcement: str  # printed with the link's local URL once it is open
     profile = "sim"
-    user_errors: tuple[type[Exception], ...] = (LinkError,)  # reported in one line, without a traceback
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, summary_path=None, signing: Signing | None = None,
                  wire: str = "lean"):
@@ -307,7 +307,7 @@ class LinkedProcess:
             return exit_codes.ERROR
         if not isinstance(error, Exception):
             raise error
-        if isinstance(error, self.user_errors):
+        if isinstance(error, UserError):  # the link's, the plant's, the FMU build's (no compiler), ...
             self.outcome = f"error: {error}"
             self._log_line("error", str(error))
             print(f"uuv {self.name}: error: {error}", file=sys.stderr)
