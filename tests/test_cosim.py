@@ -26,6 +26,7 @@ from uuv.runlog.topics import TOPICS
 from uuv.scenario import load_scenario
 
 DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
+ATTACKED_DURATION = 5.0  # s: the bad input goes in at 2 s, and 3 s more show whether any of it was applied
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 
 
@@ -151,24 +152,39 @@ def test_both_logs_hold_every_contract_topic_with_valid_messages(run):
                 assert schema_name == TOPICS[topic].schema_name
 
 
-def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_does(scenario, logs, tmp_path):
+FAST_STEPS = 301  # 3 s of the run, the fast kernel's
+
+
+@pytest.fixture(scope="module")
+def fast_run(scenario, tmp_path_factory):
+    """One `uuv run` with kernel = "fast" from a cold numba cache (its own, empty): the compile that
+    run pays is the one a first run pays, and its log is what the fast kernel logs (the same machine
+    code whether it was just compiled or loaded). Shared by the two tests below: one compile, not two."""
+    out = tmp_path_factory.mktemp("fast")
+    with pytest.MonkeyPatch.context() as env:
+        env.setenv("NUMBA_CACHE_DIR", str(out / "numba"))  # cold: nothing compiled yet
+        summary = launch(scenario.updated({"controller.kernel": "fast"}), out / "run",
+                         duration=(FAST_STEPS - 1) * 0.01)
+    return out, summary
+
+
+def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_does(fast_run, logs):
     """kernel = "fast" logs /controller/state from the kernel's row read by name (no ControllerState
     built): every field of every step as the reference kernel's run logs it (the kernels agree to
     round-off), and the controller's running tracking figures equal those recomputed from its log."""
     from uuv.analysis.metrics import tracking
     from uuv.analysis.runs import load_run
 
-    steps = 301
-    summary = launch(scenario.updated({"controller.kernel": "fast"}), tmp_path, duration=(steps - 1) * 0.01)
+    out, summary = fast_run
     assert summary["exit_code"] == 0, summary
-    fast = read_run(tmp_path / "controller.mcap").topics["/controller/state"]
-    reference = logs["controller"].topics["/controller/state"][:steps]
-    assert len(fast) == steps and [r.log_time for r in fast] == [r.log_time for r in reference]
+    fast = read_run(out / "run" / "controller.mcap").topics["/controller/state"]
+    reference = logs["controller"].topics["/controller/state"][:FAST_STEPS]
+    assert len(fast) == FAST_STEPS and [r.log_time for r in fast] == [r.log_time for r in reference]
     for ours, theirs in zip(fast, reference):
         assert ours.message.keys() == theirs.message.keys() == TOPICS["/controller/state"].fields
         for name, value in theirs.message.items():
             assert np.allclose(ours.message[name], value, rtol=1e-7, atol=1e-9), (ours.log_time, name)
-    from_log = tracking(load_run(tmp_path))
+    from_log = tracking(load_run(out / "run"))
     for key in ("rms_position_error_m", "rms_attitude_error_rad", "max_position_error_m", "peak_margin"):
         assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
 
@@ -228,7 +244,7 @@ def test_bad_input_into_the_bridge_is_counted_and_never_reaches_the_plant(tmp_pa
     junk = [bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))) for _ in range(200)]
     nan = [forged(mavlink.MAVLink_hil_actuator_controls_message(0, [math.nan] * 16, 128, 1)) for _ in range(50)]
     stale = [forged(mavlink.MAVLink_hil_actuator_controls_message(1, [0.9] * 16, 128, 1)) for _ in range(50)]
-    processes = Processes(tmp_path, "paper_bgf", DURATION)
+    processes = Processes(tmp_path, "paper_bgf", ATTACKED_DURATION)
     processes.wait_for_progress(2.0)  # mid-run: the controller is attached and flying
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for datagram in junk + nan + stale:
@@ -239,7 +255,11 @@ def test_bad_input_into_the_bridge_is_counted_and_never_reaches_the_plant(tmp_pa
     assert frame_rejections == len(junk)
     assert counters["rejected_non_finite"] == len(nan)
     assert counters.get("rejected_stale_time", 0) + counters.get("rejected_future_time", 0) == len(stale)
-    assert np.array_equal(plant_trajectory(tmp_path), plant_trajectory(clean))  # not one of them was applied
+    attacked = plant_trajectory(tmp_path)
+    assert len(attacked) == round(ATTACKED_DURATION / 0.01) + 1
+    # a lockstep run's trajectory does not depend on how long it goes on: the attacked run's is the
+    # clean (longer) run's up to its end, bit for bit -- not one of them was applied
+    assert np.array_equal(attacked, plant_trajectory(clean)[:len(attacked)])
 
 
 def test_a_longer_duration_keeps_flying_the_reference(tmp_path):
@@ -274,13 +294,11 @@ def test_real_time_mode_paces_the_run_to_the_wall_clock(tmp_path):
     assert summary["step_lateness_ms"]["median"] is not None  # measured (its size: a benchmark's business)
 
 
-@pytest.mark.slow
-def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(scenario, tmp_path, monkeypatch):
+def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(fast_run):
     """The controller compiles the fast kernel before it attaches: 10-20 s quiet, 73-78 s measured at a
     load average of 5-10, when the bridge's standalone 30-s wait for its HEARTBEAT ran out ("no
     controller", exit 4). Under `uuv run` the bridge waits as long as the launcher's controller lives."""
-    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))  # cold: nothing compiled yet
-    summary = launch(scenario.updated({"controller.kernel": "fast"}), tmp_path / "run", duration=0.5)
+    out, summary = fast_run
     assert summary["exit_code"] == 0, summary
-    assert any((tmp_path / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
+    assert any((out / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
     assert summary["outcome"] == {"bridge": "complete", "controller": "complete"}
