@@ -148,6 +148,7 @@ def _forgeries() -> tuple[list[bytes], list[bytes]]:
     return to_bridge, to_controller
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("flags, counter", [([], "rejected_frame_unsigned"), (["--no-signing"], "rejected_wrong_address")],
                          ids=["signed by default", "no-signing, latched"])
 def test_uuv_run_cannot_be_hijacked_by_forged_datagrams(tmp_path, clean, flags, counter):
@@ -220,6 +221,17 @@ def _stall_and_replace(run: Processes, log: Path, failsafe_event: str):
     return first, second
 
 
+def _stop(*controllers: subprocess.Popen) -> None:
+    """SIGTERM the controllers once the bridge has ended: what is checked is the bridge's verdict, and
+    left alone a controller waits out its state timeout (30 s for the re-attached ArduSub's)."""
+    for controller in controllers:
+        if controller.poll() is None:
+            controller.terminate()
+    for controller in controllers:
+        controller.wait(60)
+
+
+@pytest.mark.slow
 def test_a_second_controller_accepted_while_the_first_lives_fails_the_run(tmp_path):
     """Real time, unsigned: the first controller stalls (SIGSTOP), the failsafe engages, a second one
     re-attaches -- allowed, and logged. Then the first comes back: two sources commanded the
@@ -229,7 +241,7 @@ def test_a_second_controller_accepted_while_the_first_lives_fails_the_run(tmp_pa
                     controller_args=["--state-timeout", "3"])
     first, second = _stall_and_replace(run, tmp_path / "bridge.mcap", "failsafe: no valid command")
     assert run.bridge.wait(120) == exit_codes.CONTESTED
-    first.wait(60), second.wait(60)
+    _stop(first, second)
     bridge = summary(tmp_path / "bridge_summary.json")
     assert bridge["outcome"].startswith("contested") and bridge["counters"]["reattached"] == 1
     assert bridge["counters"]["rejected_wrong_address"] > 0  # what the first sent once it was back
@@ -249,6 +261,7 @@ def _ground_station_forgeries() -> list[bytes]:
                                                       0, 0, 0, 0, 0, 0, 0), CONTROLLER)]
 
 
+@pytest.mark.slow
 def test_the_emulated_ardusub_unsigned_stays_latched_to_its_ground_station(tmp_path):
     """ArduSub re-points to any GCS that heartbeats; the emulated one must not: a spoofer on another
     port, as the controller's ids, gets no telemetry and no command of it is applied."""
@@ -274,6 +287,7 @@ def test_the_emulated_ardusub_unsigned_stays_latched_to_its_ground_station(tmp_p
     assert bridge["counters"]["reattached"] == 0 and bridge["counters"]["rejected_wrong_address"] > 0
 
 
+@pytest.mark.slow
 def test_the_emulated_ardusub_reattaches_unsigned_only_after_its_failsafe_and_a_contested_run_fails(tmp_path):
     """The first controller stalls (SIGSTOP): the pilot-input failsafe disarms, and a second one may
     re-attach (logged, counted). The first comes back: two ground stations were alive, exit 7."""
@@ -283,7 +297,7 @@ def test_the_emulated_ardusub_reattaches_unsigned_only_after_its_failsafe_and_a_
     # contested (7), or a failsafe (3) when the first's DISARM came first: refused, and the vehicle
     # was left armed until the pilot-input failsafe disarmed it again; never a success
     assert run.bridge.wait(120) in (exit_codes.CONTESTED, exit_codes.FAILSAFE)
-    first.wait(60), second.wait(60)
+    _stop(first, second)
     bridge = summary(tmp_path / "bridge_summary.json")
     assert bridge["counters"]["reattached"] == 1 and bridge["counters"]["rejected_wrong_address"] > 0
     events = [r.message["message"] for r in read_run(tmp_path / "bridge.mcap").topics["/log"]]
@@ -321,6 +335,7 @@ def _replayed_into_a_restarted_bridge(folder: Path, frames: list[bytes], signing
     return summary(folder / "bridge_summary.json")["counters"]
 
 
+@pytest.mark.slow
 def test_a_capture_of_a_signed_run_replayed_into_a_restarted_bridge_is_refused(tmp_path, key_file):
     signing = ["--signing-key", key_file]
     (tmp_path / "first").mkdir()
@@ -370,6 +385,7 @@ class Tap:
         return self.to_bridge
 
 
+@pytest.mark.slow
 def test_a_bridge_killed_mid_run_refuses_after_restart_every_frame_it_had_accepted(tmp_path, key_file):
     """SIGKILL leaves no time to write anything: the kept window must already be beyond every frame
     accepted (a lease), or a capture of the run's last moments replays into its restarted bridge
