@@ -14,6 +14,7 @@ import math
 import struct
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -349,13 +350,16 @@ def test_without_sitl_the_bridge_gives_up_after_the_connect_timeout(tmp_path):
         b.close()
 
 
+THROUGHPUT_FRAMES = 6000  # 5 s at 1200 Hz: a rate, the same figure from 6000 frames as from 20000
+
+
 @pytest.mark.slow
 def test_lockstep_throughput_with_the_stand_in(tmp_path, capsys):
     """The figure for the docs: lockstep frames per second against the stand-in (printed, not asserted)."""
     b = Bridge(tmp_path)
     try:
         standin = Path(__file__).with_name("sitl_standin.py")
-        result = subprocess.run([sys.executable, standin, "--port", str(b.port), "--frames", "20000"],
+        result = subprocess.run([sys.executable, standin, "--port", str(b.port), "--frames", str(THROUGHPUT_FRAMES)],
                                 capture_output=True, text=True, timeout=600)
         assert result.returncode == 0, result.stderr
         summary = b.finish()
@@ -363,7 +367,7 @@ def test_lockstep_throughput_with_the_stand_in(tmp_path, capsys):
         b.close()
     with capsys.disabled():
         print(f"\n{result.stdout.strip()}; backend latency median {summary['backend_latency_ms']['median']:.3f} ms")
-    assert summary["counters"]["frames"] == 20000
+    assert summary["counters"]["frames"] == THROUGHPUT_FRAMES
 
 
 def test_each_frame_steps_by_its_own_frame_rate(bridge):
@@ -389,7 +393,11 @@ def test_the_scenarios_time_limit_ends_the_run(tmp_path):
         k = 0
         while b.process.poll() is None and k < 1000:
             sitl.send(servo_packet(k, pulses(k)))
-            sitl.receive(timeout=5.0)
+            # its reply, or the bridge's end (it does not answer the frame past its time limit): a slice
+            # at a time, rather than waiting out the whole timeout on a bridge that has exited
+            deadline = time.monotonic() + 5.0
+            while sitl.receive(timeout=0.05) is None and b.process.poll() is None and time.monotonic() < deadline:
+                pass
             k += 1
         assert b.process.wait(60) == 5
     finally:
