@@ -225,6 +225,7 @@ def test_the_older_subprotocol_is_refused_by_the_sdk_not_crashed_on(hub):
     viewer.close()
 
 
+@pytest.mark.slow  # 80 MB published: 14 s under load
 def test_a_stuck_viewer_never_blocks_publishing(hub):
     """A viewer that subscribes to everything and never reads: its outbox fills and the SDK drops for
     it (counted as an overflow); publishing never waits, and a second viewer still gets everything."""
@@ -458,12 +459,15 @@ def test_uuv_bridge_live_hosts_the_view_and_a_controller_forwards_to_it(tmp_path
 
 @pytest.mark.slow
 def test_a_live_run_flies_bit_for_bit_as_one_without(tmp_path):
-    """The live view only reads what the log writes: the same trajectory, to the bit."""
-    for mode in ("off", "on"):
-        extra = ["--live", "--live-port", "0"] if mode == "on" else []
-        result = subprocess.run([sys.executable, "-m", "uuv", "run", "paper_scaling", "--duration", "5", "--out",
-                                 str(tmp_path / mode), *extra], capture_output=True, text=True, timeout=300)
-        assert result.returncode == 0, result.stderr
+    """The live view only reads what the log writes: the same trajectory, to the bit. The two runs fly
+    side by side (lockstep: what they compute does not depend on how they share the cores)."""
+    runs = {mode: subprocess.Popen([sys.executable, "-m", "uuv", "run", "paper_scaling", "--duration", "5", "--out",
+                                    str(tmp_path / mode), *(["--live", "--live-port", "0"] if mode == "on" else [])],
+                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            for mode in ("off", "on")}
+    for run in runs.values():
+        _, stderr = run.communicate(timeout=300)
+        assert run.returncode == 0, stderr
     for log, topic in (("bridge", "/plant/state"), ("bridge", "/plant/wrench"), ("controller", "/controller/state")):
         off, on = _logged(tmp_path / "off" / f"{log}.mcap", topic), _logged(tmp_path / "on" / f"{log}.mcap", topic)
         assert off and on == off, topic
