@@ -125,6 +125,7 @@ HARNESS = textwrap.dedent(r"""
 """)
 
 
+@pytest.mark.slow  # 200 process lifetimes: 14 s under load
 def test_200_signals_at_random_moments_never_tear_a_log(tmp_path):
     trials, rng = 200, random.Random(6)
     harness = subprocess.Popen([sys.executable, "-c", HARNESS, str(tmp_path), str(trials)], stdout=subprocess.PIPE,
