@@ -27,7 +27,8 @@ from uuv.mavlink.signing import Signing, wall_timestamp
 from uuv.runlog.reader import read_run, repair_log
 from uuv.scenario import load_scenario
 
-DURATION = 10.0
+DURATION = 10.0  # s: the lossy link's 5 % of each direction's ~1000 datagrams (its counts > 10 each)
+SIGNED_DURATION = 5.0  # s: the attack goes in at 1 s; a lockstep run's trajectory is the clean one's prefix
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 CONTROLLER, VEHICLE = (wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT), (wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT)
 
@@ -73,7 +74,7 @@ def counters(path) -> dict:
 
 def test_a_signed_run_refuses_unsigned_wrong_key_replayed_and_forged_future_frames(tmp_path, clean, key_file):
     signing = ["--signing-key", key_file]
-    run = Processes(tmp_path, "paper_bgf", DURATION, bridge_args=signing, controller_args=signing)
+    run = Processes(tmp_path, "paper_bgf", SIGNED_DURATION, bridge_args=signing, controller_args=signing)
     run.wait_for_progress(1.0)
     genuine = [r.message for r in read_run(tmp_path / "controller.mcap").topics["/mavlink/raw"]
                if r.channel.metadata["direction"] == "out"][-40:]  # captured off the air, replayed below
@@ -90,7 +91,8 @@ def test_a_signed_run_refuses_unsigned_wrong_key_replayed_and_forged_future_fram
     got = counters(tmp_path / "bridge_summary.json")
     for reason, datagrams in attacks.items():
         assert got[f"rejected_frame_{reason}"] == len(datagrams), reason
-    assert np.array_equal(plant_trajectory(tmp_path), clean)
+    signed = plant_trajectory(tmp_path)  # the clean run's to its end, bit for bit (lockstep: its length is all)
+    assert len(signed) == round(SIGNED_DURATION / 0.01) + 1 and np.array_equal(signed, clean[:len(signed)])
     metadata = read_run(tmp_path / "bridge.mcap").topics["/mavlink/raw"][0].channel.metadata
     assert metadata["signing"] == "on"
     assert all(frame[2] & mavlink.MAVLINK_IFLAG_SIGNED for frame in genuine)  # what it sent was signed
