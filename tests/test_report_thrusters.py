@@ -30,23 +30,30 @@ def _section(text: str) -> str:
     return text.split("## Thrusters", 1)[1].split("\n## ", 1)[0]
 
 
-@pytest.mark.slow
-def test_the_thruster_section_and_figures_appear_for_a_thruster_run_only(runs, tmp_path):
+@pytest.fixture(scope="module")
+def reports(runs, tmp_path_factory):
+    """The reports of the heavy run, of the wrench run and of both, each written once for the tests
+    below (the heavy one was written twice)."""
+    out = tmp_path_factory.mktemp("reports")
     heavy, wrench = load_run(runs / "heavy"), load_run(runs / "wrench")
-    write_report([heavy], tmp_path / "heavy", progress=lambda _: None)
-    write_report([wrench], tmp_path / "wrench", progress=lambda _: None)
-    write_report([heavy, wrench], tmp_path / "both", progress=lambda _: None)
-    assert "## Thrusters" in (tmp_path / "heavy" / "report.md").read_text()
-    assert "## Thrusters" not in (tmp_path / "wrench" / "report.md").read_text()
-    both = _section((tmp_path / "both" / "report.md").read_text())
+    for label, logged in (("heavy", [heavy]), ("wrench", [wrench]), ("both", [heavy, wrench])):
+        write_report(logged, out / label, progress=lambda _: None)
+    return out
+
+
+@pytest.mark.slow
+def test_the_thruster_section_and_figures_appear_for_a_thruster_run_only(reports):
+    assert "## Thrusters" in (reports / "heavy" / "report.md").read_text()
+    assert "## Thrusters" not in (reports / "wrench" / "report.md").read_text()
+    both = _section((reports / "both" / "report.md").read_text())
     assert "Thrusters of heavy" in both and "Thrusters of wrench" not in both
     for name in FIGURES:
-        assert (tmp_path / "heavy" / f"{name}.png").stat().st_size > 10_000
-        assert not (tmp_path / "wrench" / f"{name}.png").exists()
+        assert (reports / "heavy" / f"{name}.png").stat().st_size > 10_000
+        assert not (reports / "wrench" / f"{name}.png").exists()
 
 
 @pytest.mark.slow
-def test_the_thruster_numbers_equal_a_computation_from_the_raw_log(runs, tmp_path):
+def test_the_thruster_numbers_equal_a_computation_from_the_raw_log(runs, reports):
     records = read_run(runs / "heavy" / "bridge.mcap").topics["/plant/thrusters"]
     commands = np.array([r.message["commands"] for r in records])
     thrust = np.array([r.message["thrust"] for r in records])
@@ -59,8 +66,7 @@ def test_the_thruster_numbers_equal_a_computation_from_the_raw_log(runs, tmp_pat
              number(np.abs(commands[:, k]).max()), number(np.sqrt(np.mean(commands[:, k] ** 2))),
              number(forward[k]), number(reverse[k]),
              number(100 * max(forward[k] / (5.25 * 9.80665), reverse[k] / (4.1 * 9.80665)))] for k in range(8)]
-    write_report([load_run(runs / "heavy")], tmp_path, progress=lambda _: None)
-    section = _section((tmp_path / "report.md").read_text())
+    section = _section((reports / "heavy" / "report.md").read_text())
     for line in markdown_table(["x"] * 8, rows)[2:]:
         assert line in section, line
     margin = [r.message["margin"] for r in read_run(runs / "heavy" / "controller.mcap").topics["/controller/state"]]
