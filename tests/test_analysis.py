@@ -300,22 +300,19 @@ def test_the_lean_wire_logs_the_copy_pymavlink_decodes_from_each_raw_frame(runs)
             assert {"ODOMETRY", "HIL_ACTUATOR_CONTROLS"} & set(logged)
 
 
-def test_a_run_on_either_wire_logs_the_same_lockstep(tmp_path, built_fmu):
-    """The lean wire and pymavlink's, one short run each: the same topics, and the same lockstep
-    exchange in both logs (what depends on the wall clock -- heartbeats, sequence numbers -- aside)."""
-    scenario, tables = load_scenario("paper_bgf"), {}
-    for wire in ("lean", "pymavlink"):
-        out = tmp_path / wire
-        out.mkdir()
-        summary = launch(scenario, out, duration=1.0, bridge_args=["--wire", wire], controller_args=["--wire", wire])
-        assert summary["exit_code"] == 0, summary
-        tables[wire] = load_run(out)
-    lean, pymavlink = tables["lean"], tables["pymavlink"]
+def test_a_run_on_either_wire_logs_the_same_lockstep(runs, tmp_path):
+    """The lean wire (the module's paper_bgf run: the default wire) and pymavlink's, the same 3-s run:
+    the same topics, and the same lockstep exchange in both logs (what depends on the wall clock --
+    heartbeats, sequence numbers -- aside)."""
+    summary = launch(load_scenario("paper_bgf"), tmp_path, duration=3.0, bridge_args=["--wire", "pymavlink"],
+                     controller_args=["--wire", "pymavlink"])
+    assert summary["exit_code"] == 0, summary
+    lean, pymavlink = load_run(runs["paper_bgf"]), load_run(tmp_path)
     assert lean.topics == pymavlink.topics
     for topic in ("/mavlink/out/ODOMETRY", "/mavlink/in/ODOMETRY", "/mavlink/out/HIL_ACTUATOR_CONTROLS",
                   "/mavlink/in/HIL_ACTUATOR_CONTROLS", "/plant/state", "/plant/wrench", "/controller/state"):
         a, b = _first_per_step(lean[topic]), _first_per_step(pymavlink[topic])  # re-sends depend on the wall clock
-        assert len(a) == len(b) > 90, topic
+        assert len(a) == len(b) > 290, topic
         for name, column in b.columns.items():
             if name != "header.seq" and column.dtype != object:
                 assert np.array_equal(a[name], column, equal_nan=True), (topic, name)
