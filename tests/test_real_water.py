@@ -201,10 +201,11 @@ def test_the_laws_drag_sees_no_vertical_current_where_the_filter_carries_w_minus
     """The known law (true parameters and restoring pair), every sensor perfect, still water: the filter's
     c_D takes up W - B, which its model leaves out; the law's relative drag against that fictitious
     vertical current holds the vehicle pitched, against the horizontal current only it flies as
-    without the filter."""
+    without the filter. On the fast kernel (the reference's steps to round-off, tests/test_fast_kernel.py)."""
+    pytest.importorskip("numba")
     perfect = {f"sensors.{s}.{k}": 0.0 for s in ("position", "velocity", "attitude", "angular_rate")
                for k in ("sigma", "rate", "latency")}
-    still = {"run.duration": 60.0, "controller.law": "known", "controller.disturbance": False,
+    still = {"run.duration": 60.0, "controller.kernel": "fast", "controller.law": "known", "controller.disturbance": False,
              "controller.projection": False, "navigation.attitude_filter": False, "current.mean": [0.0, 0.0, 0.0],
              "current.sigma": [0.0, 0.0, 0.0], "sensors.angular_rate.bias_walk": 0.0, **perfect}
     pitch = {}
@@ -243,10 +244,12 @@ EVIDENCE_S = 120.0
 
 @pytest.fixture(scope="module")
 def flown():
-    """The noise-free current-free BGF, the paper's BGF in real water, the extended law there (same seeds)."""
+    """The paper's BGF in real water and the extended law there (same seeds), on the fast kernel (equal
+    to the reference to round-off, tests/test_fast_kernel.py)."""
+    pytest.importorskip("numba")
     runs = {}
-    for name in ("paper_bgf", "current_spiral", EXTENDED):
-        scenario = load_scenario(name, {"run.duration": EVIDENCE_S})
+    for name in ("current_spiral", EXTENDED):
+        scenario = load_scenario(name, {"run.duration": EVIDENCE_S, "controller.kernel": "fast"})
         run = simulate(scenario)
         runs[name] = (scenario, run, water.summary(water.from_simulation(run), scenario))
     return runs
