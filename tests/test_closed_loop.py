@@ -75,12 +75,18 @@ class GainCheck:
             self.norm_mismatch = max(self.norm_mismatch, abs(direct - estimate.gain_norm) / direct)
 
 
+FAST = {"controller.kernel": "fast"}  # the reference's steps to round-off (tests/test_fast_kernel.py), ~10x quicker
+
+
 @pytest.fixture(scope="module")
 def spiral(built_fmu):
+    """The paper's runs on the reference kernel (the claims, the gain's checks); the halved control
+    period's 20,000-step runs on the fast kernel: within 1e-9 m of the reference, 5 % is the claim."""
+    pytest.importorskip("numba")
     check = GainCheck()
     runs = {("bgf", 0.01): run("paper_bgf", on_step=check), ("teb", 0.01): run("paper_teb")}
     for law in ("teb", "bgf"):
-        runs[law, 0.005] = run(f"paper_{law}", {"run.dt": 0.005})
+        runs[law, 0.005] = run(f"paper_{law}", {"run.dt": 0.005, **FAST})
     return runs, check
 
 
@@ -173,9 +179,11 @@ LIMIT = 500.0
 
 @pytest.fixture(scope="module")
 def scaling(built_fmu):
-    return {"scaled": run("paper_scaling"),
-            "unscaled": run("paper_scaling", {"scaling.enabled": False}),
-            "unlimited": run("paper_scaling", {"scaling.enabled": False, "actuators.tau_max": [1e6] * 6})}
+    """On the fast kernel (it scales and saturates as the reference does, tests/test_fast_kernel.py)."""
+    pytest.importorskip("numba")
+    return {"scaled": run("paper_scaling", FAST),
+            "unscaled": run("paper_scaling", {"scaling.enabled": False, **FAST}),
+            "unlimited": run("paper_scaling", {"scaling.enabled": False, "actuators.tau_max": [1e6] * 6, **FAST})}
 
 
 @pytest.mark.slow
