@@ -24,7 +24,10 @@ from uuv.scenario import load_scenario
 
 
 def fly(name, overrides=None):
-    scenario = load_scenario(name, overrides)
+    """The whole run in process on the fast kernel (it allocates as the reference does,
+    tests/test_fast_kernel.py and tests/test_allocation.py; ~10x quicker)."""
+    pytest.importorskip("numba")
+    scenario = load_scenario(name, {**(overrides or {}), "controller.kernel": "fast"})
     with plant_from_scenario(scenario) as plant:
         return scenario, simulate(scenario, plant)
 
