@@ -143,21 +143,26 @@ def assert_same_branches(ref, fast_, scenario, tolerance=TOLERANCE):
         assert not len(mismatched), f"{name} decided differently at step(s) {mismatched[:5].tolist()}"
 
 
+_REFERENCE_POS = {}  # scenario name: the plant's true position each step of a whole run the reference flew
+
+
 def twin(scenario, duration=None, synced=True, on_its_own=False):
     """The reference controller flies the plant; a fast one is fed the very same measurements. Both
     controllers' states per step. `synced`: the fast one takes over the reference's whole state before
     each step, so each step is compared from the very same state; else both run on their own.
-    `on_its_own`: a third, fast and on its own, fed the same measurements too, its states returned last."""
+    `on_its_own`: a third, fast and on its own, fed the same measurements too, its states returned last.
+    The reference flies the plant as `simulate` does (the same loop): a whole run's truth is kept."""
     scenario = load_scenario(scenario, {"run.duration": duration} if duration is not None else None)
     reference, lean = Controller(scenario), Controller(scenario.updated({"controller.kernel": "fast"}))
     alone = Controller(scenario.updated({"controller.kernel": "fast"})) if on_its_own else None
     ocean, sensors = current_from(scenario), sensors_from(scenario)
     ref_states, fast_states, alone_states, conditions, k = [], [], [], [], 0
-    ref_allocations, fast_allocations, alone_allocations = [], [], []
+    ref_allocations, fast_allocations, alone_allocations, true_pos = [], [], [], []
     with load("bridge", "plant")(scenario) as plant:
         outputs = plant.outputs
         while True:
             pos, quat, nu = outputs[OUT_POS], outputs[OUT_QUAT], outputs[OUT_NU]
+            true_pos.append(pos.copy())
             if not sensors.perfect:
                 pos, quat, nu = sensors.measure(pos, quat, nu)
             t = k * scenario.run.dt
@@ -192,6 +197,8 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
             if ocean.varying:
                 ocean.advance()
             k += 1
+    if duration is None:
+        _REFERENCE_POS[scenario.name] = np.array(true_pos)
     flown = (scenario, stack(ref_states, conditions, ref_allocations),
              stack(fast_states, conditions, fast_allocations))
     return flown + (stack(alone_states, conditions, alone_allocations),) if alone is not None else flown
@@ -412,9 +419,14 @@ def test_the_fast_closed_loop_flies_the_reference_trajectory(built_fmu, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_teb", "paper_bgf", "paper_scaling", "station_keeping"])
 def test_the_fast_closed_loop_of_each_paper_run_is_within_1e_9_m(built_fmu, name):
-    ref, lean = simulate(load_scenario(name)), simulate(fast(name))
-    assert len(ref.time) == len(lean.time)
-    assert np.abs(lean.true_pos - ref.true_pos).max() <= 1e-9
+    """Against the reference's closed loop: the whole-run twin's flight above where it flew (the loop of
+    `simulate`, the same truth bit for bit: it was flown twice), else `simulate`'s."""
+    reference_pos = _REFERENCE_POS.pop(name, None)
+    if reference_pos is None:
+        reference_pos = simulate(load_scenario(name)).true_pos
+    lean = simulate(fast(name))
+    assert len(reference_pos) == len(lean.time)
+    assert np.abs(lean.true_pos - reference_pos).max() <= 1e-9
 
 
 def test_the_state_is_built_on_demand_with_its_own_arrays():
