@@ -222,9 +222,19 @@ def report(label, diff):
     print(label, {k: f"{v:.1e}" for k, v in diff.items() if v})
 
 
+FIRST_S = 20.0
+
+
 @pytest.mark.parametrize("name", SHIPPED)
-def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(built_fmu, name):
-    scenario, ref, fast_ = twin(name, duration=20.0)
+def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(built_fmu, name, request):
+    """Where the whole-run test of `name` is to run too, on its flight's first 20 s (the same steps bit for
+    bit: [run] duration only ends a run; the whole run was flown after 20 s of it), else on a 20-s twin."""
+    if _whole_run_selected(request, name):
+        if (name, True) not in _KEPT:
+            _fly_whole(name)
+        scenario, ref, fast_ = first_seconds(_KEPT[name, True], FIRST_S)
+    else:
+        scenario, ref, fast_ = twin(name, duration=FIRST_S)
     report(f"{name} synced", assert_equivalent(ref, fast_, scenario, TOLERANCE_OF.get(name, TOLERANCE)))
 
 
@@ -235,17 +245,34 @@ ON_ITS_OWN = [name for name in SHIPPED if name != "current_spiral"]
 _KEPT = {}  # (name, synced): the other whole-run test's share of a flight, until that test takes it
 
 
-def whole(name, synced):
-    """A whole-run twin for the two tests below, the reference flown once for both (it was flown twice,
-    and it is most of their cost): the flight carries a synced fast controller and one on its own, both
-    fed the same measurements, and keeps the other test's until it asks."""
-    if (name, synced) in _KEPT:
-        return _KEPT.pop((name, synced))
+def _fly_whole(name):
+    """The whole-run twin of `name` for the two tests below, the reference flown once for both (it was
+    flown twice, and it is most of their cost): the flight carries a synced fast controller and one on
+    its own, both fed the same measurements; each test's share kept until it asks."""
     if name not in ON_ITS_OWN:
-        return twin(name, duration=WHOLE_S.get(name))
+        _KEPT[name, True] = twin(name, duration=WHOLE_S.get(name))
+        return
     scenario, ref, synced_fast, alone = twin(name, duration=WHOLE_S.get(name), on_its_own=True)
-    _KEPT[name, not synced] = scenario, ref, (alone if synced else synced_fast)
-    return scenario, ref, (synced_fast if synced else alone)
+    _KEPT[name, True], _KEPT[name, False] = (scenario, ref, synced_fast), (scenario, ref, alone)
+
+
+def whole(name, synced):
+    if (name, synced) not in _KEPT:
+        _fly_whole(name)
+    return _KEPT.pop((name, synced))
+
+
+def _whole_run_selected(request, name) -> bool:
+    return any(getattr(item, "originalname", None) == "test_fast_step_equals_the_reference_over_each_whole_scenario"
+               and item.callspec.params["name"] == name for item in request.session.items)
+
+
+def first_seconds(flown, seconds):
+    """A twin flight's steps up to the one where sigma reaches `seconds`: where a run of that [run]
+    duration ends (node.Controller.finished), the last state recorded."""
+    scenario, *series = flown
+    n = int(np.argmax(series[0]["sigma"] >= seconds - 1e-9 * scenario.run.dt)) + 1
+    return (scenario, *({key: values[:n] for key, values in s.items()} for s in series))
 
 
 @pytest.mark.slow
