@@ -143,6 +143,13 @@ def assert_same_branches(ref, fast_, scenario, tolerance=TOLERANCE):
         assert not len(mismatched), f"{name} decided differently at step(s) {mismatched[:5].tolist()}"
 
 
+def assert_same_commands(commands, rtol):
+    """Each step's (reference, fast) command or wrench the same to rtol and 1e-9 absolute, checked once
+    after the flight (np.testing's check at every step was a fifth of a twin's cost)."""
+    reference, fast_ = (np.array(c) for c in zip(*commands))
+    np.testing.assert_allclose(fast_, reference, rtol=rtol, atol=1e-9)
+
+
 _REFERENCE_POS = {}  # scenario name: the plant's true position each step of a whole run the reference flew
 
 
@@ -158,6 +165,7 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
     ocean, sensors = current_from(scenario), sensors_from(scenario)
     ref_states, fast_states, alone_states, conditions, k = [], [], [], [], 0
     ref_allocations, fast_allocations, alone_allocations, true_pos = [], [], [], []
+    commands = []  # (reference, fast) per step
     with load("bridge", "plant")(scenario) as plant:
         outputs = plant.outputs
         while True:
@@ -171,7 +179,7 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
             wrench = reference.update(t, pos, quat, nu)
             lean_wrench = lean.update(t, pos, quat, nu)
             if synced:  # in full, each quantity on its scale, by the caller
-                np.testing.assert_allclose(lean_wrench, wrench, rtol=1e-9, atol=1e-9)
+                commands.append((np.array(wrench), np.array(lean_wrench)))
             ref_states.append(reference.state)
             fast_states.append(lean.state)
             conditions.append(condition(reference))
@@ -197,6 +205,8 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
             if ocean.varying:
                 ocean.advance()
             k += 1
+    if synced:
+        assert_same_commands(commands, rtol=1e-9)
     if duration is None:
         _REFERENCE_POS[scenario.name] = np.array(true_pos)
     flown = (scenario, stack(ref_states, conditions, ref_allocations),
@@ -329,6 +339,7 @@ def random_run(variant, steps=400, seed=1, synced=True):
     rng = np.random.default_rng(seed)
     dt, ref_states, fast_states, conditions, ref_allocations, fast_allocations = scenario.run.dt, [], [], [], [], []
     pos = nu = quat = None
+    commands = []  # (reference, fast) per step
     for k in range(steps):
         r = reference.trajectory.sample(k * dt)
         if pos is None or rng.random() < 0.3:
@@ -348,7 +359,8 @@ def random_run(variant, steps=400, seed=1, synced=True):
         if reference.allocator is not None:
             ref_allocations.append(reference.thrusters)
             fast_allocations.append(lean.thrusters)
-        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-9)
+        commands.append((np.array(a), np.array(b)))
+    assert_same_commands(commands, rtol=1e-10)
     return (scenario, stack(ref_states, conditions, ref_allocations),
             stack(fast_states, conditions, fast_allocations))
 
