@@ -143,21 +143,34 @@ def assert_same_branches(ref, fast_, scenario, tolerance=TOLERANCE):
         assert not len(mismatched), f"{name} decided differently at step(s) {mismatched[:5].tolist()}"
 
 
+def assert_same_commands(commands, rtol):
+    """Each step's (reference, fast) command or wrench the same to rtol and 1e-9 absolute, checked once
+    after the flight (np.testing's check at every step was a fifth of a twin's cost)."""
+    reference, fast_ = (np.array(c) for c in zip(*commands))
+    np.testing.assert_allclose(fast_, reference, rtol=rtol, atol=1e-9)
+
+
+_REFERENCE_POS = {}  # scenario name: the plant's true position each step of a whole run the reference flew
+
+
 def twin(scenario, duration=None, synced=True, on_its_own=False):
     """The reference controller flies the plant; a fast one is fed the very same measurements. Both
     controllers' states per step. `synced`: the fast one takes over the reference's whole state before
     each step, so each step is compared from the very same state; else both run on their own.
-    `on_its_own`: a third, fast and on its own, fed the same measurements too, its states returned last."""
+    `on_its_own`: a third, fast and on its own, fed the same measurements too, its states returned last.
+    The reference flies the plant as `simulate` does (the same loop): a whole run's truth is kept."""
     scenario = load_scenario(scenario, {"run.duration": duration} if duration is not None else None)
     reference, lean = Controller(scenario), Controller(scenario.updated({"controller.kernel": "fast"}))
     alone = Controller(scenario.updated({"controller.kernel": "fast"})) if on_its_own else None
     ocean, sensors = current_from(scenario), sensors_from(scenario)
     ref_states, fast_states, alone_states, conditions, k = [], [], [], [], 0
-    ref_allocations, fast_allocations, alone_allocations = [], [], []
+    ref_allocations, fast_allocations, alone_allocations, true_pos = [], [], [], []
+    commands = []  # (reference, fast) per step
     with load("bridge", "plant")(scenario) as plant:
         outputs = plant.outputs
         while True:
             pos, quat, nu = outputs[OUT_POS], outputs[OUT_QUAT], outputs[OUT_NU]
+            true_pos.append(pos.copy())
             if not sensors.perfect:
                 pos, quat, nu = sensors.measure(pos, quat, nu)
             t = k * scenario.run.dt
@@ -166,7 +179,7 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
             wrench = reference.update(t, pos, quat, nu)
             lean_wrench = lean.update(t, pos, quat, nu)
             if synced:  # in full, each quantity on its scale, by the caller
-                np.testing.assert_allclose(lean_wrench, wrench, rtol=1e-9, atol=1e-9)
+                commands.append((np.array(wrench), np.array(lean_wrench)))
             ref_states.append(reference.state)
             fast_states.append(lean.state)
             conditions.append(condition(reference))
@@ -192,6 +205,10 @@ def twin(scenario, duration=None, synced=True, on_its_own=False):
             if ocean.varying:
                 ocean.advance()
             k += 1
+    if synced:
+        assert_same_commands(commands, rtol=1e-9)
+    if duration is None:
+        _REFERENCE_POS[scenario.name] = np.array(true_pos)
     flown = (scenario, stack(ref_states, conditions, ref_allocations),
              stack(fast_states, conditions, fast_allocations))
     return flown + (stack(alone_states, conditions, alone_allocations),) if alone is not None else flown
@@ -215,9 +232,19 @@ def report(label, diff):
     print(label, {k: f"{v:.1e}" for k, v in diff.items() if v})
 
 
+FIRST_S = 20.0
+
+
 @pytest.mark.parametrize("name", SHIPPED)
-def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(built_fmu, name):
-    scenario, ref, fast_ = twin(name, duration=20.0)
+def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(built_fmu, name, request):
+    """Where the whole-run test of `name` is to run too, on its flight's first 20 s (the same steps bit for
+    bit: [run] duration only ends a run; the whole run was flown after 20 s of it), else on a 20-s twin."""
+    if _whole_run_selected(request, name):
+        if (name, True) not in _KEPT:
+            _fly_whole(name)
+        scenario, ref, fast_ = first_seconds(_KEPT[name, True], FIRST_S)
+    else:
+        scenario, ref, fast_ = twin(name, duration=FIRST_S)
     report(f"{name} synced", assert_equivalent(ref, fast_, scenario, TOLERANCE_OF.get(name, TOLERANCE)))
 
 
@@ -228,17 +255,34 @@ ON_ITS_OWN = [name for name in SHIPPED if name != "current_spiral"]
 _KEPT = {}  # (name, synced): the other whole-run test's share of a flight, until that test takes it
 
 
-def whole(name, synced):
-    """A whole-run twin for the two tests below, the reference flown once for both (it was flown twice,
-    and it is most of their cost): the flight carries a synced fast controller and one on its own, both
-    fed the same measurements, and keeps the other test's until it asks."""
-    if (name, synced) in _KEPT:
-        return _KEPT.pop((name, synced))
+def _fly_whole(name):
+    """The whole-run twin of `name` for the two tests below, the reference flown once for both (it was
+    flown twice, and it is most of their cost): the flight carries a synced fast controller and one on
+    its own, both fed the same measurements; each test's share kept until it asks."""
     if name not in ON_ITS_OWN:
-        return twin(name, duration=WHOLE_S.get(name))
+        _KEPT[name, True] = twin(name, duration=WHOLE_S.get(name))
+        return
     scenario, ref, synced_fast, alone = twin(name, duration=WHOLE_S.get(name), on_its_own=True)
-    _KEPT[name, not synced] = scenario, ref, (alone if synced else synced_fast)
-    return scenario, ref, (synced_fast if synced else alone)
+    _KEPT[name, True], _KEPT[name, False] = (scenario, ref, synced_fast), (scenario, ref, alone)
+
+
+def whole(name, synced):
+    if (name, synced) not in _KEPT:
+        _fly_whole(name)
+    return _KEPT.pop((name, synced))
+
+
+def _whole_run_selected(request, name) -> bool:
+    return any(getattr(item, "originalname", None) == "test_fast_step_equals_the_reference_over_each_whole_scenario"
+               and item.callspec.params["name"] == name for item in request.session.items)
+
+
+def first_seconds(flown, seconds):
+    """A twin flight's steps up to the one where sigma reaches `seconds`: where a run of that [run]
+    duration ends (node.Controller.finished), the last state recorded."""
+    scenario, *series = flown
+    n = int(np.argmax(series[0]["sigma"] >= seconds - 1e-9 * scenario.run.dt)) + 1
+    return (scenario, *({key: values[:n] for key, values in s.items()} for s in series))
 
 
 @pytest.mark.slow
@@ -297,6 +341,7 @@ def random_run(variant, steps=400, seed=1, synced=True):
     rng = np.random.default_rng(seed)
     dt, ref_states, fast_states, conditions, ref_allocations, fast_allocations = scenario.run.dt, [], [], [], [], []
     pos = nu = quat = None
+    commands = []  # (reference, fast) per step
     for k in range(steps):
         r = reference.trajectory.sample(k * dt)
         if pos is None or rng.random() < 0.3:
@@ -316,7 +361,8 @@ def random_run(variant, steps=400, seed=1, synced=True):
         if reference.allocator is not None:
             ref_allocations.append(reference.thrusters)
             fast_allocations.append(lean.thrusters)
-        np.testing.assert_allclose(b, a, rtol=1e-10, atol=1e-9)
+        commands.append((np.array(a), np.array(b)))
+    assert_same_commands(commands, rtol=1e-10)
     return (scenario, stack(ref_states, conditions, ref_allocations),
             stack(fast_states, conditions, fast_allocations))
 
@@ -414,9 +460,14 @@ def test_the_fast_closed_loop_flies_the_reference_trajectory(built_fmu, name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_teb", "paper_bgf", "paper_scaling", "station_keeping"])
 def test_the_fast_closed_loop_of_each_paper_run_is_within_1e_9_m(built_fmu, name):
-    ref, lean = simulate(load_scenario(name)), simulate(fast(name))
-    assert len(ref.time) == len(lean.time)
-    assert np.abs(lean.true_pos - ref.true_pos).max() <= 1e-9
+    """Against the reference's closed loop: the whole-run twin's flight above where it flew (the loop of
+    `simulate`, the same truth bit for bit: it was flown twice), else `simulate`'s."""
+    reference_pos = _REFERENCE_POS.pop(name, None)
+    if reference_pos is None:
+        reference_pos = simulate(load_scenario(name)).true_pos
+    lean = simulate(fast(name))
+    assert len(reference_pos) == len(lean.time)
+    assert np.abs(lean.true_pos - reference_pos).max() <= 1e-9
 
 
 def test_the_state_is_built_on_demand_with_its_own_arrays():
