@@ -143,36 +143,34 @@ def test_a_ctrl_c_while_the_cli_imports_ends_quietly_with_130():
     assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv: interrupted while starting"
 
 
+def _simulate_interrupted(patch: str) -> subprocess.CompletedProcess:
+    """`uuv simulate paper_bgf` through `command`, with `patch` (source that replaces a step of
+    `uuv.cli.main`, bound as `cli`) raising a real SIGINT in that step."""
+    return _interrupted("import os, signal, sys\nimport uuv.cli.main as cli\n" + patch
+                        + "from uuv.__main__ import command\nsys.argv = ['uuv', 'simulate', 'paper_bgf']\n"
+                        "sys.exit(command())\n")
+
+
 def test_a_ctrl_c_while_the_parser_is_built_ends_quietly_with_130():
     """Past the import, before any command's own handling: the argparse tree takes ~50 ms, longer on
     a loaded machine, and a random-moment Ctrl-C of `uuv run` landed there (a KeyboardInterrupt
     traceback from gettext, seen in tests/test_signals.py under load)."""
-    done = _interrupted(
-        "import os, signal, sys\n"
-        "import uuv.cli.main as cli\n"
+    done = _simulate_interrupted(
         "built = cli.parser\n"
         "def parser(*args):\n"
         "    os.kill(os.getpid(), signal.SIGINT)\n"
         "    return built(*args)\n"
-        "cli.parser = parser\n"
-        "from uuv.__main__ import command\n"
-        "sys.argv = ['uuv', 'simulate', 'paper_bgf']\n"
-        "sys.exit(command())\n")
+        "cli.parser = parser\n")
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv: interrupted while starting"
 
 
 def test_a_ctrl_c_during_an_in_process_command_names_it_and_ends_with_130():
     """`uuv simulate` flies in this process: a Ctrl-C mid-flight is one line naming the command."""
-    done = _interrupted(
-        "import os, signal, sys\n"
-        "import uuv.cli.main as cli\n"
+    done = _simulate_interrupted(
         "def flying(args):\n"
         "    os.kill(os.getpid(), signal.SIGINT)\n"
         "    return 0\n"
-        "cli._simulate = flying\n"
-        "from uuv.__main__ import command\n"
-        "sys.argv = ['uuv', 'simulate', 'paper_bgf']\n"
-        "sys.exit(command())\n")
+        "cli._simulate = flying\n")
     assert done.returncode == 130, done.stderr
     assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv simulate: interrupted"
