@@ -59,12 +59,12 @@ def test_a_missing_cross_compiler_names_the_package_and_the_host_build_needs_non
 # ---- the archives ---------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def multi():
+def multi(cross_built):
     return cached_fmu(2, ALL)
 
 
 @pytest.fixture(scope="module")
-def multi3():
+def multi3(cross_built):
     return cached_fmu(3, ALL)
 
 
