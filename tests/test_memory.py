@@ -25,8 +25,8 @@ from uuv.runlog.reader import read_run
 from uuv.runlog.writer import IDLE_MAX_QUEUE
 
 WARM_S, LATE_S, DURATION_S = 8.0, 34.0, 40.0  # 4000 steps at dt = 10 ms
-# From WARM_S to LATE_S; before: see the docstring. With coverage measuring the children (the README's
-# `pytest`) the new code grew x1.0032-1.0060 (controller) and up to x1.0082 (bridge), x1.0006-1.0015 and
+# From WARM_S to LATE_S; before: see the docstring. With coverage measuring the children
+# (`pytest --cov`) the new code grew x1.0032-1.0060 (controller) and up to x1.0082 (bridge), x1.0006-1.0015 and
 # x1.0015-1.0024 without; the old code's controller x1.022-1.115 fails either way.
 BOUNDS = {"controller": 1.01, "bridge": 1.012}
 
