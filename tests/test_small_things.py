@@ -151,26 +151,22 @@ def _simulate_interrupted(patch: str) -> subprocess.CompletedProcess:
                         "sys.exit(command())\n")
 
 
-def test_a_ctrl_c_while_the_parser_is_built_ends_quietly_with_130():
-    """Past the import, before any command's own handling: the argparse tree takes ~50 ms, longer on
-    a loaded machine, and a random-moment Ctrl-C of `uuv run` landed there (a KeyboardInterrupt
-    traceback from gettext, seen in tests/test_signals.py under load)."""
-    done = _simulate_interrupted(
-        "built = cli.parser\n"
-        "def parser(*args):\n"
-        "    os.kill(os.getpid(), signal.SIGINT)\n"
-        "    return built(*args)\n"
-        "cli.parser = parser\n")
-    assert done.returncode == 130, done.stderr
-    assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv: interrupted while starting"
+# Where a real SIGINT lands, as source that replaces that step of `uuv.cli.main` (bound as `cli`), and
+# the one line it must give. The parser: past the import, before any command's own handling (the
+# argparse tree takes ~50 ms, longer on a loaded machine; a random-moment Ctrl-C of `uuv run` landed
+# there, a KeyboardInterrupt traceback from gettext, seen in tests/test_signals.py under load). The
+# command: `uuv simulate` flies in this process, and a Ctrl-C mid-flight names it.
+INTERRUPTED = {
+    "parser": ("built = cli.parser\ndef parser(*args):\n    os.kill(os.getpid(), signal.SIGINT)\n"
+               "    return built(*args)\ncli.parser = parser\n", "uuv: interrupted while starting"),
+    "command": ("def flying(args):\n    os.kill(os.getpid(), signal.SIGINT)\n    return 0\n"
+                "cli._simulate = flying\n", "uuv simulate: interrupted"),
+}
 
 
-def test_a_ctrl_c_during_an_in_process_command_names_it_and_ends_with_130():
-    """`uuv simulate` flies in this process: a Ctrl-C mid-flight is one line naming the command."""
-    done = _simulate_interrupted(
-        "def flying(args):\n"
-        "    os.kill(os.getpid(), signal.SIGINT)\n"
-        "    return 0\n"
-        "cli._simulate = flying\n")
+@pytest.mark.parametrize("where", INTERRUPTED)
+def test_a_ctrl_c_past_the_import_is_one_line_and_exit_130(where):
+    patch, line = INTERRUPTED[where]
+    done = _simulate_interrupted(patch)
     assert done.returncode == 130, done.stderr
-    assert "Traceback" not in done.stderr and done.stderr.strip() == "uuv simulate: interrupted"
+    assert "Traceback" not in done.stderr and done.stderr.strip() == line
