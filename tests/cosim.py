@@ -1,11 +1,13 @@
 """Helpers for tests that run the bridge and the controller as real processes on loopback UDP."""
 
 import os
+import select
 import shutil
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -126,6 +128,76 @@ class Processes:
                 return False
             return bool(states) and states[-1].log_time >= sim_seconds * 1e9
         wait_for(reached, f"the run reaching {sim_seconds} s", timeout, every=0.1)
+
+
+class Relay:
+    """Between the controller and the bridge (`Processes(..., via=Relay.via(relays))`): forwards both
+    ways and keeps, off the air, every datagram that went to the bridge.
+
+    `hold_after(n)` makes a lockstep run wait at a known step: after the controller's n-th datagram
+    the ones it sends on are held, so the bridge keeps re-sending one state and is certain to be mid-run.
+    Whatever a test injects into either process then is read before the run goes on: `release()` sends
+    the held datagrams only after it, and each socket's queue is first in, first out. (Waiting for the
+    growing log instead races the run: its chunks show a step up to ~2 s of simulated time late, and
+    a fast machine flies the rest of a short run before the test has sent anything.)"""
+
+    def __init__(self, bridge_port: int):
+        self.front, self.back = udp_socket(), udp_socket()
+        self.port, self.bridge, self.controller = port_of(self.front), ("127.0.0.1", bridge_port), None
+        self.to_bridge: list[bytes] = []
+        self._hold_after, self._held, self.holding = None, [], threading.Event()
+        self._lock = threading.Lock()
+        self.running = True
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    @staticmethod
+    def via(relays: list) -> "callable":
+        """For `Processes(via=...)`: a relay in front of the bridge's port, appended to `relays`."""
+        def start(bridge_port: int) -> int:
+            relays.append(Relay(bridge_port))
+            return relays[-1].port
+        return start
+
+    def _run(self) -> None:
+        while self.running:
+            for s in select.select([self.front, self.back], [], [], 0.05)[0]:
+                data, sender = s.recvfrom(65535)
+                if s is self.back:
+                    if self.controller is not None:
+                        self.front.sendto(data, self.controller)
+                    continue
+                self.controller = sender
+                with self._lock:
+                    if self.holding.is_set():
+                        self._held.append(data)
+                        continue
+                    self.to_bridge.append(data)
+                    self.back.sendto(data, self.bridge)
+                    if self._hold_after is not None and len(self.to_bridge) >= self._hold_after:
+                        self.holding.set()
+
+    def hold_after(self, datagrams: int, timeout: float = 60.0) -> None:
+        """Return once the controller's `datagrams`-th datagram has gone to the bridge and the rest are held."""
+        self._hold_after = datagrams
+        if not self.holding.wait(timeout):
+            raise AssertionError(f"the controller sent fewer than {datagrams} datagrams within {timeout} s")
+
+    def release(self) -> None:
+        with self._lock:
+            for data in self._held:
+                self.to_bridge.append(data)
+                self.back.sendto(data, self.bridge)
+            self._held.clear()
+            self._hold_after = None
+            self.holding.clear()
+
+    def stop(self) -> list[bytes]:
+        """Close the relay; every datagram that went to the bridge, in order."""
+        self.running = False
+        self.thread.join(5)
+        self.front.close(), self.back.close()
+        return self.to_bridge
 
 
 def plant_trajectory(run_dir: Path) -> np.ndarray:

@@ -13,7 +13,7 @@ from collections import Counter
 import jsonschema
 import numpy as np
 import pytest
-from cosim import Processes, plant_trajectory
+from cosim import Processes, Relay, plant_trajectory
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -27,7 +27,7 @@ from uuv.runlog.topics import TOPICS
 from uuv.scenario import load_scenario
 
 DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
-ATTACKED_DURATION = 5.0  # s: the bad input goes in at 2 s, and 3 s more show whether any of it was applied
+ATTACKED_DURATION = 5.0  # s: the bad input goes in at ~2 s, and 3 s more show whether any of it was applied
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 
 
@@ -245,12 +245,17 @@ def test_bad_input_into_the_bridge_is_counted_and_never_reaches_the_plant(tmp_pa
     junk = [bytes(rng.getrandbits(8) for _ in range(rng.randint(1, 300))) for _ in range(200)]
     nan = [forged(mavlink.MAVLink_hil_actuator_controls_message(0, [math.nan] * 16, 128, 1)) for _ in range(50)]
     stale = [forged(mavlink.MAVLink_hil_actuator_controls_message(1, [0.9] * 16, 128, 1)) for _ in range(50)]
-    processes = Processes(tmp_path, "paper_bgf", ATTACKED_DURATION)
-    processes.wait_for_progress(2.0)  # mid-run: the controller is attached and flying
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for datagram in junk + nan + stale:
-            s.sendto(datagram, ("127.0.0.1", processes.port))
+    relays = []
+    processes = Processes(tmp_path, "paper_bgf", ATTACKED_DURATION, via=Relay.via(relays))
+    relays[0].hold_after(200)  # mid-run, ~2 s in: the controller is attached and flying
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for datagram in junk + nan + stale:
+                s.sendto(datagram, ("127.0.0.1", processes.port))
+    finally:
+        relays[0].release()
     assert processes.wait() == (0, 0)
+    relays[0].stop()
     counters = json.loads((tmp_path / "bridge_summary.json").read_text())["counters"]
     frame_rejections = sum(v for k, v in counters.items() if k.startswith("rejected_frame_"))
     assert frame_rejections == len(junk)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cosim import Processes, plant_trajectory, uuv
+from cosim import Processes, Relay, plant_trajectory, uuv
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.cli.launcher import launch
@@ -351,53 +351,19 @@ def test_a_capture_of_a_signed_run_replayed_into_a_restarted_bridge_is_refused(t
     assert again.wait() == (0, 0)  # the kept window does not lock the genuine processes out
 
 
-class Tap:
-    """Between the controller and the bridge: forwards both ways and keeps, off the air, every
-    datagram that went to the bridge."""
-
-    def __init__(self, bridge_port: int):
-        self.front, self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET,
-                                                                                              socket.SOCK_DGRAM)
-        for s in (self.front, self.back):
-            s.bind(("127.0.0.1", 0))
-        self.port, self.bridge, self.controller = self.front.getsockname()[1], ("127.0.0.1", bridge_port), None
-        self.to_bridge: list[bytes] = []
-        self.running = True
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self) -> None:
-        import select
-        while self.running:
-            for s in select.select([self.front, self.back], [], [], 0.05)[0]:
-                data, sender = s.recvfrom(65535)
-                if s is self.front:
-                    self.controller = sender
-                    self.to_bridge.append(data)
-                    self.back.sendto(data, self.bridge)
-                elif self.controller is not None:
-                    self.front.sendto(data, self.controller)
-
-    def stop(self) -> list[bytes]:
-        self.running = False
-        self.thread.join(5)
-        self.front.close(), self.back.close()
-        return self.to_bridge
-
-
 @pytest.mark.slow
 def test_a_bridge_killed_mid_run_refuses_after_restart_every_frame_it_had_accepted(tmp_path, key_file):
     """SIGKILL leaves no time to write anything: the kept window must already be beyond every frame
     accepted (a lease), or a capture of the run's last moments replays into its restarted bridge
     (with the window written every 0.25 s, the frames of the last 0.25 s were accepted again)."""
-    signing, taps = ["--signing-key", key_file], []
+    signing, relays = ["--signing-key", key_file], []
     (tmp_path / "killed").mkdir()
     run = Processes(tmp_path / "killed", "paper_bgf", 30.0, bridge_args=signing, controller_args=signing,
-                    via=lambda port: taps.append(Tap(port)) or taps[0].port)
+                    via=Relay.via(relays))
     run.wait_for_progress(1.5)
     run.kill("bridge"), run.kill("controller")
     run.wait(30)
-    captured = taps[0].stop()  # everything the killed bridge received, its last accepted commands included
+    captured = relays[0].stop()  # everything the killed bridge received, its last accepted commands included
     assert len(captured) > 100
     counters = _replayed_into_a_restarted_bridge(tmp_path / "restarted", captured, signing)
     assert counters["rejected_frame_replayed"] == len(captured), counters

@@ -17,7 +17,7 @@ from collections import Counter
 
 import numpy as np
 import pytest
-from cosim import Processes, plant_trajectory, udp_socket, uuv, wait_for_event
+from cosim import Processes, Relay, plant_trajectory, udp_socket, uuv, wait_for_event
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -28,7 +28,7 @@ from uuv.runlog.reader import read_run, repair_log
 from uuv.scenario import load_scenario
 
 DURATION = 10.0  # s: the lossy link's 5 % of each direction's ~1000 datagrams (its counts > 10 each)
-SIGNED_DURATION = 5.0  # s: the attack goes in at 1 s; a lockstep run's trajectory is the clean one's prefix
+SIGNED_DURATION = 5.0  # s: the attack goes in at ~1 s; a lockstep run's trajectory is the clean one's prefix
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 CONTROLLER, VEHICLE = (wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT), (wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT)
 
@@ -74,10 +74,11 @@ def counters(path) -> dict:
 
 def test_a_signed_run_refuses_unsigned_wrong_key_replayed_and_forged_future_frames(tmp_path, clean, key_file):
     signing = ["--signing-key", key_file]
-    run = Processes(tmp_path, "paper_bgf", SIGNED_DURATION, bridge_args=signing, controller_args=signing)
-    run.wait_for_progress(1.0)
-    genuine = [r.message for r in read_run(tmp_path / "controller.mcap").topics["/mavlink/raw"]
-               if r.channel.metadata["direction"] == "out"][-40:]  # captured off the air, replayed below
+    relays = []
+    run = Processes(tmp_path, "paper_bgf", SIGNED_DURATION, bridge_args=signing, controller_args=signing,
+                    via=Relay.via(relays))
+    relays[0].hold_after(100)  # ~1 s in
+    genuine = relays[0].to_bridge[-40:]  # captured off the air, replayed below
     go = mavlink.MAVLink_hil_actuator_controls_message(0, [0.9] * 16, 128, 1)
     future = wall_timestamp() + 365 * 86400 * 100_000  # a year ahead: pymavlink would lock the stream out
     attacks = {
@@ -86,8 +87,12 @@ def test_a_signed_run_refuses_unsigned_wrong_key_replayed_and_forged_future_fram
         + [pack(go, key=bytes(32), timestamp=future + i) for i in range(40)],
         "replayed": genuine,
     }
-    inject(run.port, [d for datagrams in attacks.values() for d in datagrams])
+    try:
+        inject(run.port, [d for datagrams in attacks.values() for d in datagrams])
+    finally:
+        relays[0].release()
     assert run.wait() == (0, 0)  # the genuine controller was never locked out
+    relays[0].stop()
     got = counters(tmp_path / "bridge_summary.json")
     for reason, datagrams in attacks.items():
         assert got[f"rejected_frame_{reason}"] == len(datagrams), reason
@@ -168,14 +173,19 @@ def _frames_for(target: str, rng: random.Random) -> dict[str, list[bytes]]:
 
 def test_fuzzing_both_processes_during_a_run_changes_nothing(tmp_path, clean):
     rng = random.Random(2026)
-    run = Processes(tmp_path, "paper_bgf", DURATION)
-    run.wait_for_progress(1.0)
+    relays = []
+    run = Processes(tmp_path, "paper_bgf", DURATION, via=Relay.via(relays))
+    relays[0].hold_after(100)  # ~1 s in
     sent = {}
-    for target, port in (("bridge", run.port), ("controller", run.controller_port)):
-        sent[target] = _frames_for(target, rng)
-        inject(port, [d for datagrams in sent[target].values() for d in datagrams])
+    try:
+        for target, port in (("bridge", run.port), ("controller", run.controller_port)):
+            sent[target] = _frames_for(target, rng)
+            inject(port, [d for datagrams in sent[target].values() for d in datagrams])
+    finally:
+        relays[0].release()
     assert sum(len(d) for by_reason in sent.values() for d in by_reason.values()) > 6000
     assert run.wait() == (0, 0)  # nothing escaped: both loops ran to the end
+    relays[0].stop()
     for target in ("bridge", "controller"):
         got = counters(tmp_path / f"{target}_summary.json")
         frame_level = sum(v for k, v in got.items() if k.startswith("rejected_frame_"))
