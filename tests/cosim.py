@@ -130,12 +130,16 @@ class Processes:
         wait_for(reached, f"the run reaching {sim_seconds} s", timeout, every=0.1)
 
 
+MAVLINK2_MAGIC, HIL_ACTUATOR_CONTROLS_ID = 0xFD, (93).to_bytes(3, "little")  # a v2 frame's magic, msgid at bytes 7-9
+
+
 class Relay:
     """Between the controller and the bridge (`Processes(..., via=Relay.via(relays))`): forwards both
     ways and keeps, off the air, every datagram that went to the bridge.
 
-    `hold_after(n)` makes a lockstep run wait at a known step: after the controller's n-th datagram
-    the ones it sends on are held, so the bridge keeps re-sending one state and is certain to be mid-run.
+    `hold_after(n)` makes a lockstep run wait at a known step: after the controller's n-th lockstep
+    command (HIL_ACTUATOR_CONTROLS: the answer to step n - 1, n dt into the run) what it sends on is
+    held, so the bridge keeps re-sending one state and is certain to be mid-run.
     Whatever a test injects into either process then is read before the run goes on: `release()` sends
     the held datagrams only after it, and each socket's queue is first in, first out. (Waiting for the
     growing log instead races the run: its chunks show a step up to ~2 s of simulated time late, and
@@ -145,6 +149,7 @@ class Relay:
         self.front, self.back = udp_socket(), udp_socket()
         self.port, self.bridge, self.controller = port_of(self.front), ("127.0.0.1", bridge_port), None
         self.to_bridge: list[bytes] = []
+        self.commands = 0
         self._hold_after, self._held, self.holding = None, [], threading.Event()
         self._lock = threading.Lock()
         self.running = True
@@ -174,14 +179,18 @@ class Relay:
                         continue
                     self.to_bridge.append(data)
                     self.back.sendto(data, self.bridge)
-                    if self._hold_after is not None and len(self.to_bridge) >= self._hold_after:
+                    self.commands += data[0] == MAVLINK2_MAGIC and data[7:10] == HIL_ACTUATOR_CONTROLS_ID
+                    if self._hold_after is not None and self.commands >= self._hold_after:
                         self.holding.set()
 
-    def hold_after(self, datagrams: int, timeout: float = 60.0) -> None:
-        """Return once the controller's `datagrams`-th datagram has gone to the bridge and the rest are held."""
-        self._hold_after = datagrams
+    def hold_after(self, commands: int, timeout: float = 60.0) -> None:
+        """Return once the controller's `commands`-th lockstep command has gone to the bridge and what
+        follows it is held. (Call it before the run gets there.)"""
+        with self._lock:
+            assert self.commands < commands, f"the run is past command {commands} already ({self.commands})"
+            self._hold_after = commands
         if not self.holding.wait(timeout):
-            raise AssertionError(f"the controller sent fewer than {datagrams} datagrams within {timeout} s")
+            raise AssertionError(f"the controller sent fewer than {commands} commands within {timeout} s")
 
     def release(self) -> None:
         with self._lock:

@@ -27,7 +27,7 @@ from uuv.runlog.topics import TOPICS
 from uuv.scenario import load_scenario
 
 DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
-ATTACKED_DURATION = 5.0  # s: the bad input goes in at ~2 s, and 3 s more show whether any of it was applied
+ATTACKED_DURATION = 5.0  # s: the bad input goes in at 2 s, and 3 s more show whether any of it was applied
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 
 
@@ -247,7 +247,7 @@ def test_bad_input_into_the_bridge_is_counted_and_never_reaches_the_plant(tmp_pa
     stale = [forged(mavlink.MAVLink_hil_actuator_controls_message(1, [0.9] * 16, 128, 1)) for _ in range(50)]
     relays = []
     processes = Processes(tmp_path, "paper_bgf", ATTACKED_DURATION, via=Relay.via(relays))
-    relays[0].hold_after(200)  # mid-run, ~2 s in: the controller is attached and flying
+    relays[0].hold_after(200)  # mid-run, 2 s in: the controller is attached and flying
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             for datagram in junk + nan + stale:

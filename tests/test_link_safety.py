@@ -28,7 +28,7 @@ from uuv.runlog.reader import read_run, repair_log
 from uuv.scenario import load_scenario
 
 DURATION = 10.0  # s: the lossy link's 5 % of each direction's ~1000 datagrams (its counts > 10 each)
-SIGNED_DURATION = 5.0  # s: the attack goes in at ~1 s; a lockstep run's trajectory is the clean one's prefix
+SIGNED_DURATION = 5.0  # s: the attack goes in at 1 s; a lockstep run's trajectory is the clean one's prefix
 pytestmark = pytest.mark.slow  # every test here runs the two processes
 CONTROLLER, VEHICLE = (wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT), (wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT)
 
@@ -77,7 +77,7 @@ def test_a_signed_run_refuses_unsigned_wrong_key_replayed_and_forged_future_fram
     relays = []
     run = Processes(tmp_path, "paper_bgf", SIGNED_DURATION, bridge_args=signing, controller_args=signing,
                     via=Relay.via(relays))
-    relays[0].hold_after(100)  # ~1 s in
+    relays[0].hold_after(100)  # 1 s in
     genuine = relays[0].to_bridge[-40:]  # captured off the air, replayed below
     go = mavlink.MAVLink_hil_actuator_controls_message(0, [0.9] * 16, 128, 1)
     future = wall_timestamp() + 365 * 86400 * 100_000  # a year ahead: pymavlink would lock the stream out
@@ -175,7 +175,7 @@ def test_fuzzing_both_processes_during_a_run_changes_nothing(tmp_path, clean):
     rng = random.Random(2026)
     relays = []
     run = Processes(tmp_path, "paper_bgf", DURATION, via=Relay.via(relays))
-    relays[0].hold_after(100)  # ~1 s in
+    relays[0].hold_after(100)  # 1 s in
     sent = {}
     try:
         for target, port in (("bridge", run.port), ("controller", run.controller_port)):

@@ -1,7 +1,8 @@
 """Memory stays flat over a long lockstep run (issue 11, item 8): hardware-in-the-loop runs last hours.
 
 Measured on real processes (`uuv bridge` and `uuv controller` over UDP): the RSS of each once warmed
-up (8 s flown) and again late in the flight (34 s of 40), as a ratio; the run's last moments (the
+up (8 s flown) and again late in the flight (34 s of 40), as a ratio, each while the run waits at that
+step (`cosim.Relay` holds the controller's commands: reading the growing log could find 34 s after the end); the run's last moments (the
 summary, the log's index) are left out: they cost ~1 MB once, not per step. Earlier tracemalloc diffs
 found the controller's timing reservoirs growing 32 B a sample (x1.0076 from 10 s to 50 s, bounded
 since) and the bridge's /scene path, which still grows until 200 s by design (at most 2000 points;
@@ -19,7 +20,7 @@ import os
 
 import pytest
 
-from cosim import Processes
+from cosim import Processes, Relay
 from robust import rss_kb
 from uuv.runlog.reader import read_run
 from uuv.runlog.writer import IDLE_MAX_QUEUE
@@ -40,14 +41,19 @@ def _rss(pid):
 
 @pytest.mark.slow
 def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
-    run = Processes(tmp_path, "paper_bgf", DURATION_S, controller_env=os.environ | {"PYTHONTRACEMALLOC": "1"})
+    relays = []
+    run = Processes(tmp_path, "paper_bgf", DURATION_S, controller_env=os.environ | {"PYTHONTRACEMALLOC": "1"},
+                    via=Relay.via(relays))
     pids = {"bridge": run.bridge.pid, "controller": run.controller.pid}
-    run.wait_for_progress(WARM_S, timeout=120)
-    start = {who: rss_kb(pid) for who, pid in pids.items()}
-    run.wait_for_progress(LATE_S, timeout=300)
-    late = {who: _rss(pid) for who, pid in pids.items()}
-    assert None not in late.values(), f"the run ended before it was measured late in its flight: {late}"
+    rss = {}
+    for moment, at_s, timeout in (("warm", WARM_S, 120), ("late", LATE_S, 300)):
+        relays[0].hold_after(round(at_s / 0.01), timeout)  # the run waits there while it is measured
+        rss[moment] = {who: _rss(pid) for who, pid in pids.items()}
+        relays[0].release()
+    start, late = rss["warm"], rss["late"]
+    assert None not in late.values(), f"a process ended before it was measured late in its flight: {late}"
     assert run.wait(300) == (0, 0)
+    relays[0].stop()
     ratios = {who: late[who] / start[who] for who in pids}
     backlog = {who: int(read_run(tmp_path / f"{who}.mcap").metadata["log_stats"]["max_backlog"]) for who in pids}
     print(f"\nRSS after {WARM_S:g} s -> {LATE_S:g} s of {DURATION_S:g} s: " + ", ".join(
