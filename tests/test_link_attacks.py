@@ -360,7 +360,7 @@ def test_a_bridge_killed_mid_run_refuses_after_restart_every_frame_it_had_accept
     (tmp_path / "killed").mkdir()
     run = Processes(tmp_path / "killed", "paper_bgf", 30.0, bridge_args=signing, controller_args=signing,
                     via=Relay.via(relays))
-    run.wait_for_progress(1.5)
+    relays[0].hold_after(150)  # 1.5 s in; killed while it waits there, certainly mid-run
     run.kill("bridge"), run.kill("controller")
     run.wait(30)
     captured = relays[0].stop()  # everything the killed bridge received, its last accepted commands included
