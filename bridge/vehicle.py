@@ -54,6 +54,7 @@ SCENE_PERIOD_NS = 5_000_000_000  # /scene (hull and the reference path so far) e
 SCENE_PATH_POINTS = 2000  # at most this many path points are kept (200 s of 10 Hz reports; then thinned)
 MAX_RESEND_INTERVAL = 0.5  # s wall
 DISARMED = "disarmed"  # the controller ended the run
+ANSWERED = "answered"  # the fast answer stepped the plant and sent the next state itself
 
 
 def plant_state_message(sim_ns: int, time: float, outputs: np.ndarray, current: list, error_code: int) -> dict:
@@ -100,6 +101,7 @@ class SimVehicle(LinkedProcess):
     (`ardusub_vehicle.ArduSubVehicle`) changes what is said on the wire, not the run around it."""
 
     name, system, component, announcement = "bridge", wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT, LISTENING
+    fast_answer = True  # lockstep commands may take `fast_answer.FastAnswer` (False: the general path only)
 
     def __init__(self, scenario: Scenario, url: str, log_path, *, realtime: bool = False, rate: float = 1.0,
                  timing: VehicleTimeouts | None = None, summary_path=None, signing: Signing | None = None,
@@ -135,6 +137,9 @@ class SimVehicle(LinkedProcess):
         self._path_stride, self._path_seen = 1, 0  # every `stride`-th reported point is in `_path`
         self._next_scene_ns = 0
         self._next_pose_ns = 0
+        self._waiting = None  # lockstep, while waiting for this step's command: (state sent, re-sends so far)
+        self._answered = False  # the fast answer took this step's command; the next state is out
+        self._state_sent = None  # when the fast answer sent it (wall, monotonic)
 
     # -- time ----------------------------------------------------------------------------------------
     @property
@@ -155,16 +160,22 @@ class SimVehicle(LinkedProcess):
             self.outcome = "no controller"
             return exit_codes.NO_PEER
         limit_steps = math.floor(self.scenario.run.time_limit / self.dt + 1e-9) + 1
+        self._install_fast_answer(limit_steps)
         wall_start = self._loop_start = time.monotonic()
         command = self.neutral
         while self.k <= limit_steps:
-            sent = self._publish_state()
+            if self._answered:
+                self._answered, sent = False, self._state_sent
+            else:
+                sent = self._publish_state()
             if self.realtime:
                 deadline = wall_start + (self.k + 1) * self.dt / self.rate
                 self.stats.step_lateness_s.append(max(0.0, time.monotonic() - (deadline - self.dt / self.rate)))
                 command = self._command_realtime(deadline, command, sent)
             else:
                 command = self._command_lockstep(sent)
+                if command is ANSWERED:
+                    continue
             if command is DISARMED:
                 self.outcome = "complete"
                 return exit_codes.OK
@@ -177,17 +188,32 @@ class SimVehicle(LinkedProcess):
         self._event("error", f"time limit {self.scenario.run.time_limit} s reached before the controller ended the run")
         return exit_codes.TIME_LIMIT
 
+    def _install_fast_answer(self, limit_steps: int) -> None:
+        """The fast path for lockstep commands (`fast_answer`), where the run is its common case."""
+        if (self.fast_answer and not self.realtime and not self.thrusters and self.sensors.perfect
+                and self.link.lean and getattr(self.link.transport, "isolated", False)):
+            from .fast_answer import FastAnswer
+            self.link.on_peer_datagram = FastAnswer(self, limit_steps).answer
+
     def _step(self, command: np.ndarray) -> None:
         """One FMU step under `command`: the wrench, or in thruster mode the eight commands."""
+        self._drive(command)
+        self.plant.step(self.dt)
+        self._stepped(command)
+
+    def _drive(self, command):
+        """The FMU's inputs for the step under `command` (`_step`'s first part)."""
         if self.thrusters:
             self.plant.set_thrust_commands(command)
-            requested = self.frame.settled_wrench(np.clip(command, -1.0, 1.0), self.curve)
         else:
             self.plant.set_wrench(command)
-            requested = command
         if self.ocean.varying:
             self.plant.set_current(self.ocean.value)
-        self.plant.step(self.dt)
+
+    def _stepped(self, command) -> None:
+        """After the FMU's step under `command`: the current advanced, the step's logs, the next step."""
+        requested = (self.frame.settled_wrench(np.clip(command, -1.0, 1.0), self.curve) if self.thrusters
+                     else command)
         if self.ocean.varying:
             self.current = self.ocean.advance().tolist()
         self._wrench_log = (self.k, requested)  # logged with the next state's copy of the outputs, after its send
@@ -223,10 +249,17 @@ class SimVehicle(LinkedProcess):
         """Send, then log, this step's state; returns when it was sent (wall, monotonic)."""
         out = self.plant.outputs
         pos, quat, nu = out[OUT_POS], out[OUT_QUAT], out[OUT_NU]
-        sim_ns = self.sim_ns()
         self.measured = (pos, quat, nu) if self.sensors.perfect else self.sensors.measure(pos, quat, nu)
         sent = time.monotonic()
         self._send_state()
+        self._log_state()
+        return sent
+
+    def _log_state(self) -> None:
+        """What goes with this step's state once it is sent: its logs, the counters, the heartbeat."""
+        out = self.plant.outputs
+        pos, quat = out[OUT_POS], out[OUT_QUAT]
+        sim_ns = self.sim_ns()
         if not self.sensors.perfect:
             self.log.publish("/sensors/measured", {"time": self.k * self.dt, "pos": self.measured[0],
                                                    "quat": self.measured[1], "nu": self.measured[2],
@@ -243,7 +276,6 @@ class SimVehicle(LinkedProcess):
             self._publish_counters()
             self._next_counters_ns = sim_ns + COUNTERS_PERIOD_NS
         self._heartbeat()
-        return sent
 
     def _publish_wrench(self, outputs: np.ndarray) -> None:
         """The last step's /plant/wrench (`outputs`: a copy of the FMU's outputs after it)."""
@@ -258,7 +290,14 @@ class SimVehicle(LinkedProcess):
         now = time.monotonic()
         deadline, interval = now + self.timing.command_timeout, self.timing.resend_interval
         resend, retries = now + interval, 0
+        try:
+            return self._wait_lockstep(sent, deadline, interval, resend, retries)
+        finally:
+            self._waiting = None
+
+    def _wait_lockstep(self, sent, deadline, interval, resend, retries):
         while True:
+            self._waiting = (sent, retries)
             for msg in self._messages(max(0.0, min(deadline, resend) - time.monotonic())):
                 result = self._handle(msg)
                 if result is DISARMED:
@@ -266,14 +305,14 @@ class SimVehicle(LinkedProcess):
                 if result is None:
                     continue
                 if result.time_usec == self.t_usec:
-                    self.stats.round_trip_s.append(time.monotonic() - sent)
-                    self.stats.max_retries_per_step = max(self.stats.max_retries_per_step, retries)
-                    self._applied_usec = result.time_usec
+                    self._accepted(result.time_usec, time.monotonic(), sent, retries)
                     return result.value
                 if result.time_usec == self._applied_usec:
                     self.stats.duplicate_commands += 1  # the answer to a re-sent or duplicated state
                 else:
                     self._refuse("stale_time")
+            if self._answered:
+                return ANSWERED
             now = time.monotonic()
             if now >= deadline:
                 self._failsafe()
@@ -285,6 +324,12 @@ class SimVehicle(LinkedProcess):
                 interval = min(2 * interval, MAX_RESEND_INTERVAL)
                 resend = now + interval
             self._heartbeat()
+
+    def _accepted(self, time_usec: int, now: float, sent: float, retries: int) -> None:
+        """Lockstep: the command for this step is in (`now`), `retries` re-sends of its state after `sent`."""
+        self.stats.round_trip_s.append(now - sent)
+        self.stats.max_retries_per_step = max(self.stats.max_retries_per_step, retries)
+        self._applied_usec = time_usec
 
     def _command_realtime(self, deadline: float, held: np.ndarray, sent: float):
         """Until this step's wall deadline: the command for this step, else the newest late one,
@@ -329,7 +374,7 @@ class SimVehicle(LinkedProcess):
         """Received messages one by one; those after the one the caller stops at stay for its next call."""
         if not self._inbox:
             self._inbox.extend(self.link.receive(timeout))
-        while self._inbox:
+        while self._inbox and not self._answered:  # answered: what came after it is the next step's
             yield self._inbox.popleft()
 
     def _open_to_anyone(self, msg) -> bool:

@@ -278,3 +278,30 @@ def test_timestamps_stay_near_the_wall_clock_on_the_lean_path():
         assert link.sent["ODOMETRY"] == 1 and link.mav.seq == 1
     finally:
         link.close()
+
+
+def test_the_fast_answers_odometry_frame_is_pymavlinks_signed_or_not():
+    """The bridge's fast answer packs the state into one preallocated frame (`StateFrame`): the frames
+    and the sender's bookkeeping (sequence, signing timestamp, byte count) are `Link.send`'s of
+    pymavlink's message, signed (timestamps ahead of and behind the wall clock) or not."""
+    from bridge.fast_answer import StateFrame
+
+    for seed in range(60):
+        rng = random.Random(2000 + seed)
+        signed = seed % 3 != 0
+        ours, theirs = _twins(seed)
+        signing = Signing(ours.signing.secret_key) if signed else None
+        if signed and seed % 2:  # behind the wall clock: both are moved up to it before signing
+            ours.signing.timestamp = theirs.signing.timestamp = wall_timestamp() - 10 ** rng.randrange(1, 8)
+        frames = StateFrame(ours, signing)
+        for _ in range(4):  # in a row, into the same buffer: sequence numbers and timestamps advance alike
+            t, (pos, quat, nu) = rng.randrange(2**40), _state(rng)
+            before, was = wall_timestamp(), ours.signing.timestamp
+            frame = bytes(frames.pack(t, [*pos, *quat, *nu]))
+            if signed:  # signed at max(its timestamp, the wall clock then); pymavlink's twin is given the same
+                assert ours.signing.timestamp - 1 >= max(was, before)
+                theirs.signing.timestamp = ours.signing.timestamp - 1
+            assert frame == _sent(theirs, wire.odometry(t, pos, quat, nu))
+            assert (ours.seq, ours.signing.timestamp, ours.total_packets_sent, ours.total_bytes_sent) == (
+                theirs.seq, theirs.signing.timestamp, theirs.total_packets_sent, theirs.total_bytes_sent)
+            assert Signing(ours.signing.secret_key).check(frame) is None if signed else frame[2] == 0

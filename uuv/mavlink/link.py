@@ -428,6 +428,7 @@ class Link:
             signing.sign_outgoing(self.mav)
         self.splitter = FrameSplitter(self.transport.stream, signing, lean)
         self.on_frame = on_frame
+        self.on_peer_datagram: Callable[[bytes], bool] | None = None  # the owner's fast path: True if it took the datagram
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
@@ -462,7 +463,8 @@ class Link:
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
                 break
-            self._take(data, messages)
+            if messages or self.on_peer_datagram is None or not self.on_peer_datagram(data):
+                self._take(data, messages)
             if not transport.peer_waiting():
                 break  # its queue is empty: no read that can only fail with EAGAIN (~3 us a receive)
         if quiet:
@@ -562,14 +564,8 @@ class Link:
         self.transport.reply_to(address)
 
     def _count(self, message, stranger: bool = False) -> None:
-        self.received[message.get_type()] += 1
-        source = (message.get_srcSystem(), message.get_srcComponent())
-        if not stranger:
-            last, seq = self._last_seq.get(source), message.get_seq()
-            ahead = None if last is None else (seq - last) % 256
-            if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
-                self.sequence_gaps += ahead - 1 if ahead else 0
-                self._last_seq[source] = seq
+        self.count(message.get_type(), (message.get_srcSystem(), message.get_srcComponent()), message.get_seq(),
+                   stranger)
         if self.on_frame:
             if stranger:
                 if self._strangers_logged >= STRANGER_LOG_LIMIT:
@@ -577,6 +573,16 @@ class Link:
                     return
                 self._strangers_logged += 1
             self.on_frame("in", bytes(message.get_msgbuf()), message)
+
+    def count(self, kind: str, source: tuple[int, int], seq: int, stranger: bool = False) -> None:
+        """A valid frame received: its type counted, and a peer's sequence number checked for gaps."""
+        self.received[kind] += 1
+        if not stranger:
+            last = self._last_seq.get(source)
+            ahead = None if last is None else (seq - last) % 256
+            if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
+                self.sequence_gaps += ahead - 1 if ahead else 0
+                self._last_seq[source] = seq
 
     def close(self) -> None:
         self.transport.close()

@@ -1,0 +1,95 @@
+"""The bridge's fast answer (`bridge/fast_answer.py`) changes when the bridge answers, never what it
+logs, counts or flies: a lockstep run with it and one with the general path only (the same scenario,
+unsigned so that the frames' bytes can be compared, and signed) give the same MCAP messages, topic by
+topic, and the same counters."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from cosim import announced_port, uuv
+from uuv.mavlink.handover import CONNECTED, LISTENING
+from uuv.runlog.reader import read_run
+
+DURATION = 3.0
+# The controller's 10-Hz reference report follows its command in a datagram of its own: the bridge
+# logs it at the step it reads it in, this one or the next, however it answers (a matter of timing).
+REPORT_TOPICS = {f"/mavlink/in/{name}" for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET")}
+REPORT_IDS = {mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET}
+# Sent once per wall-clock second: how many, and at which steps, depends on the machine's speed
+WALL_CLOCK_TOPICS = {"/log", "/mavlink/in/HEARTBEAT", "/mavlink/out/HEARTBEAT"}
+BRIDGE = """
+import atexit, runpy, sys
+from bridge import fast_answer, vehicle
+answered, answer = [], fast_answer.FastAnswer.answer
+if sys.argv.pop(1) == "general":
+    vehicle.SimVehicle.fast_answer = False
+def counted(self, data):
+    taken = answer(self, data)
+    answered.extend([1] if taken else [])
+    return taken
+fast_answer.FastAnswer.answer = counted
+out = sys.argv.pop(1)
+atexit.register(lambda: open(out, "w").write(str(len(answered))))
+runpy.run_module("uuv", run_name="__main__")
+"""
+
+
+def _fly(out: Path, path: str, signing: list[str]) -> int:
+    """A lockstep paper_bgf run into `out`, the bridge on `path` ("fast" or "general"); the number of
+    commands the fast answer took."""
+    out.mkdir()
+    common = ["--scenario", "paper_bgf", "--duration", DURATION, *signing]
+    bridge = subprocess.Popen([sys.executable, "-c", BRIDGE, path, str(out / "answered"), "bridge", *map(str, common),
+                               "--mavlink", "udpin:127.0.0.1:0", "--log", str(out / "bridge.mcap"), "--summary",
+                               str(out / "bridge_summary.json")], stdout=subprocess.PIPE, text=True)
+    port = announced_port(bridge, LISTENING)
+    controller = subprocess.Popen(uuv("controller", *common, "--mavlink", f"udpout:127.0.0.1:{port}", "--log",
+                                      out / "controller.mcap", "--summary", out / "controller_summary.json"),
+                                  stdout=subprocess.PIPE, text=True)
+    announced_port(controller, CONNECTED)
+    assert (bridge.wait(120), controller.wait(120)) == (0, 0)
+    return int((out / "answered").read_text())
+
+
+def _messages(path: Path, raw: bool) -> dict:
+    """Per topic, (log time, message) of every message, the report's without its log time; `raw`:
+    the frames' bytes too (the report's apart), without their sequence number and CRC: the heartbeats,
+    sent by the wall clock, number the frames after them."""
+    topics = read_run(path).topics
+    messages = {topic: [(r.log_time if topic not in REPORT_TOPICS else None, r.message) for r in records]
+                for topic, records in topics.items() if topic not in WALL_CLOCK_TOPICS | {"/mavlink/raw"}}
+    if raw:
+        frames = [r for r in topics["/mavlink/raw"] if r.message[7] != mavlink.MAVLINK_MSG_ID_HEARTBEAT]
+        unnumbered = [(r.log_time, r.message[:4] + r.message[5:-2]) for r in frames]
+        messages["/mavlink/raw"] = [f for f, r in zip(unnumbered, frames) if r.message[7] not in REPORT_IDS]
+        messages["/mavlink/raw reports"] = [f[1] for f, r in zip(unnumbered, frames) if r.message[7] in REPORT_IDS]
+    return messages
+
+
+def _counters(path: Path) -> dict:
+    summary = json.loads(path.read_text())
+    for counts in (summary["messages_sent"], summary["messages_received"]):
+        counts.pop("HEARTBEAT")
+    return {k: summary[k] for k in ("counters", "messages_sent", "messages_received", "steps", "outcome")}
+
+
+@pytest.mark.parametrize("signing", [[], ["key"]], ids=["unsigned", "signed"])
+def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, signing):
+    if signing:
+        key = tmp_path / "key"
+        key.write_bytes(bytes(range(32)))
+        signing = ["--signing-key", str(key)]
+    answered = {path: _fly(tmp_path / path, path, signing) for path in ("fast", "general")}
+    steps = round(DURATION / 0.01)
+    # all but a few: the first (behind the controller's HEARTBEAT in its read) and the last (the time limit's)
+    assert answered["general"] == 0 and answered["fast"] >= 0.95 * steps
+    fast, general = (_messages(tmp_path / path / "bridge.mcap", raw=not signing) for path in ("fast", "general"))
+    assert fast.keys() == general.keys()
+    for topic in general:
+        assert fast[topic] == general[topic], topic
+    assert _counters(tmp_path / "fast" / "bridge_summary.json") == _counters(tmp_path / "general" / "bridge_summary.json")
