@@ -61,6 +61,10 @@ def _messages(path: Path, raw: bool) -> dict:
     the frames' bytes too (the report's apart), without their sequence number and CRC: the heartbeats,
     sent by the wall clock, number the frames after them."""
     topics = read_run(path).topics
+    for topic, records in topics.items():
+        for r in records:
+            if topic.startswith("/mavlink/") and topic != "/mavlink/raw":
+                r.message["header"].pop("seq")
     messages = {topic: [(r.log_time if topic not in REPORT_TOPICS else None, r.message) for r in records]
                 for topic, records in topics.items() if topic not in WALL_CLOCK_TOPICS | {"/mavlink/raw"}}
     if raw:
