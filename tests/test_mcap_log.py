@@ -258,22 +258,34 @@ def test_frame_hook_logs_a_link_s_frames_at_simulation_time(tmp_path):
     assert [r.message["header"]["seq"] for r in run.topics["/mavlink/out/HEARTBEAT"]] == [0, 1, 2]
 
 
-@pytest.mark.parametrize("chunk_size", [1, 700, 1 << 20])
-def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size):
+def _json_like(rng, size: int) -> bytes:
+    """`size` bytes that compress as a log's JSON does (numbers among repeated keys)."""
+    text = b"".join(b'{"time": %d, "pos": [%.17g, %.17g], "ok": true}' % (rng.randrange(10**6), rng.random(),
+                                                                          rng.gauss(0, 1)) for _ in range(size // 40 + 1))
+    return text[:size]
+
+
+@pytest.mark.parametrize("chunk_size, sizes, flush_every", [
+    (1, [0, 3, 900], 97), (700, [0, 3, 900], 97), (1 << 20, [0, 3, 900], 97),
+    # chunks of several lz4 blocks, closed by size and by flush: the split close's frames and CRCs
+    (256 * 1024, [0, 50, 400, 1500, 5000], 450), (256 * 1024, [100, 70_000, 200_000], 7), (96 * 1024, [1500], 10**9)])
+def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flush_every):
     """`mcap_append.appender` against mcap's `Writer.add_message`: the same messages (channels first
     seen mid-chunk, log times out of order and repeated, empty and long payloads, chunks closed by
-    size and by flush) give the same file, byte for byte -- records, message indexes, chunk indexes
-    and statistics -- and it reads back to what was added."""
+    size and by flush, of one lz4 block and of many, payloads longer than a block) give the same
+    file, byte for byte -- records, message indexes, chunk indexes and statistics -- and it reads
+    back to what was added."""
     import random
 
     from mcap.writer import CompressionType, Writer
 
     from uuv.runlog.mcap_append import appender
 
-    rng = random.Random(chunk_size)
-    messages = [(rng.randrange(4), rng.choice([rng.randrange(10**12), 5, 0]), rng.randbytes(rng.choice([0, 3, 900])),
+    rng = random.Random(chunk_size + len(sizes))
+    messages = [(rng.randrange(6), rng.choice([rng.randrange(10**12), 5, 0]),
+                 (rng.randbytes if rng.random() < 0.2 else lambda n: _json_like(rng, n))(rng.choice(sizes)),
                  rng.randrange(2**63)) for _ in range(600)]
-    files = {}
+    files, used = {}, {}
     for how in ("mcap", "packed"):
         out = io.BytesIO()
         writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.LZ4)
@@ -283,12 +295,15 @@ def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size):
         add = appender(writer) if how == "packed" else writer.add_message
         assert (add == writer.add_message) == (how == "mcap")  # mcap 1.6: the packed path is taken
         for i, (channel, log_time, data, publish_time) in enumerate(messages):
-            add(channels[channel], log_time, data, publish_time)
-            if i % 97 == 0:
+            if i in (150, 420):  # a channel registered inside an open chunk: its record is in the chunk
+                channels.append(writer.register_channel(f"/late{i}", "json", schema))
+            used[i] = channels[min(channel, len(channels) - 1)]
+            add(used[i], log_time, data, publish_time)
+            if i % flush_every == 0:
                 writer.flush()
         writer.finish()
         files[how] = out.getvalue()
     assert files["packed"] == files["mcap"]
     read = [(m.channel_id, m.log_time, m.data, m.publish_time)
             for _, _, m in make_reader(io.BytesIO(files["packed"])).iter_messages(log_time_order=False)]
-    assert sorted(read) == sorted((channels[c], t, d, p) for c, t, d, p in messages)
+    assert sorted(read) == sorted((used[i], t, d, p) for i, (_, t, d, p) in enumerate(messages))
