@@ -94,13 +94,13 @@ def appender(writer: Writer) -> Append:
         if buffer.tell() > chunk_size:
             finish_chunk()
         elif feed is not None and buffer.tell() > LZ4_BLOCK and buffer.tell() - split.fed >= PIECE:
-            feed(buffer)  # a piece at a time: a call per message cost ~2 us a message
+            feed(buffer)  # a piece at a time: a call per message made a message 2.6 -> 4.7 us (side by side)
 
     return append
 
 
 LZ4_BLOCK = 64 * 1024  # lz4.frame's default block size (mcap compresses with its defaults)
-PIECE = 4096  # bytes fed to the compressor at a time: below a block, so every block is compressed whole
+PIECE = 16 * 1024  # bytes fed to the compressor at a time: below a block, so every block is compressed whole
 
 
 class _SplitChunk:
