@@ -89,6 +89,7 @@ class FastAnswer:
             self.link.last_receive_wall = received
             self.link.count(COMMAND.msgname, v.peer, data[4])
             sent, retries = v._waiting
+            v._last_command_wall = received
             v._accepted(time_usec, received, sent, retries)
             if self.link.on_frame:
                 self.link.on_frame("in", data, None)
