@@ -1,13 +1,15 @@
 """The bridge's fast answer (`bridge/fast_answer.py`) changes when the bridge answers, never what it
 logs, counts or flies: a lockstep run with it and one with the general path only (the same scenario,
 unsigned so that the frames' bytes can be compared, and signed) give the same MCAP messages, topic by
-topic, and the same counters."""
+topic, and the same counters; and it takes the common case only, declining everything else before
+anything changes."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -97,3 +99,83 @@ def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, si
     for topic in general:
         assert fast[topic] == general[topic], topic
     assert _counters(tmp_path / "fast" / "bridge_summary.json") == _counters(tmp_path / "general" / "bridge_summary.json")
+
+
+def _vehicle(signing, frames: list):
+    """What `FastAnswer` reads and calls of a `SimVehicle` waiting for step 7's command, the plant and
+    the vehicle's own steps recorded in `frames`."""
+    from types import SimpleNamespace
+
+    from uuv.mavlink import wire
+
+    mav = mavlink.MAVLink(None, srcSystem=wire.VEHICLE_SYSTEM, srcComponent=wire.VEHICLE_COMPONENT)
+    if signing is not None:
+        signing.sign_outgoing(mav)
+    transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5), write=frames.append)
+    link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
+                           count=lambda *a: frames.append(("count", *a)), on_frame=None, sent={"ODOMETRY": 0},
+                           last_receive_wall=None)
+    outputs = np.zeros(36)
+    outputs[3] = 1.0
+    v = SimpleNamespace(link=link, signing=signing, peer=(wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT),
+                        full_scale=np.full(6, 100.0), k=7, dt=0.01, _waiting=(0.0, 0), _answered=False,
+                        plant=SimpleNamespace(outputs=outputs, step=lambda h: frames.append(("step", h))))
+    v.t_usec = wire.usec(v.k * v.dt)
+    v._drive = lambda wrench: frames.append(("drive", wrench))
+    v._accepted = lambda *a: frames.append(("accepted", *a[:1]))
+    v._stepped = lambda wrench: frames.append(("stepped",))
+    v._log_state = lambda: frames.append(("logged",))
+    return v
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace(signed):
+    """Every datagram that is not a whole armed command of the peer for the awaited step, with a good
+    CRC and (signed) a good signature, is declined before anything changes -- the signing streams
+    included -- so the general path sees it as it always did; the common case is answered."""
+    from bridge.fast_answer import FastAnswer
+    from uuv.mavlink import lean, wire
+    from uuv.mavlink.signing import Signing
+
+    key = bytes(range(32))
+    signing = Signing(key) if signed else None
+    controller = mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)
+    if signed:
+        Signing(key).sign_outgoing(controller)
+
+    def command(time_usec=70_000, wrench=(10.0, -20.0, 30.0, 0.0, 5.0, -1.0), mode=mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                mav=controller):
+        return bytes(lean.actuator_controls(time_usec, np.array(wrench), np.full(6, 100.0), mode).pack(mav))
+
+    stranger = mavlink.MAVLink(None, srcSystem=7, srcComponent=wire.CONTROLLER_COMPONENT)
+    if signed:
+        Signing(key).sign_outgoing(stranger)
+    good = command()
+    flipped = lambda frame, at: frame[:at] + bytes((frame[at] ^ 1,)) + frame[at + 1:]  # noqa: E731
+    declined = {"the next step's": command(80_000), "the last step's": command(60_000),
+                "disarmed": command(mode=0), "beyond full scale": command(wrench=(110.0, 0, 0, 0, 0, 0)),
+                "NaN": command(wrench=(float("nan"), 0, 0, 0, 0, 0)), "a stranger's": command(mav=stranger),
+                "a bad CRC": flipped(good, 10 + 81), "a damaged payload": flipped(good, 20),
+                "cut": good[:-1], "with a byte more": good + b"\0", "a heartbeat": bytes(
+                    wire.heartbeat(vehicle=False).pack(controller))}
+    if signed:
+        declined["a bad signature"] = flipped(good, len(good) - 1)
+        declined["unsigned"] = bytes(lean.actuator_controls(70_000, np.zeros(6), np.ones(6)).pack(
+            mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)))
+    frames = []
+    vehicle = _vehicle(signing, frames)
+    answer = FastAnswer(vehicle, last_step=100).answer
+    for what, data in declined.items():
+        assert answer(data) is False, what
+        assert frames == [] and (signing is None or signing.streams == {}), what
+    vehicle.link.transport.last_sender = ("127.0.0.1", 6)
+    assert answer(good) is False and frames == []  # from another address
+    vehicle.link.transport.last_sender = ("127.0.0.1", 5)
+    vehicle._waiting = None
+    assert answer(good) is False and frames == []  # not waiting for a command
+    vehicle._waiting = (0.0, 0)
+    assert answer(good) is True
+    kinds = [f[0] if isinstance(f, tuple) else "sent" for f in frames]
+    assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "logged"]
+    assert frames[0][1] == [float(np.float32(w / 100.0)) * 100.0 for w in (10.0, -20.0, 30.0, 0.0, 5.0, -1.0)]
+    assert answer(good) is False  # answered: what follows is the next step's, for the general path
