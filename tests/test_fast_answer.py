@@ -98,7 +98,8 @@ def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, si
     assert fast.keys() == general.keys()
     for topic in general:
         assert fast[topic] == general[topic], topic
-    assert _counters(tmp_path / "fast" / "bridge_summary.json") == _counters(tmp_path / "general" / "bridge_summary.json")
+    fast, general = (_counters(tmp_path / path / "bridge_summary.json") for path in ("fast", "general"))
+    assert fast == general
 
 
 def _vehicle(signing, frames: list):

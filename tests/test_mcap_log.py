@@ -260,8 +260,8 @@ def test_frame_hook_logs_a_link_s_frames_at_simulation_time(tmp_path):
 
 def _json_like(rng, size: int) -> bytes:
     """`size` bytes that compress as a log's JSON does (numbers among repeated keys)."""
-    text = b"".join(b'{"time": %d, "pos": [%.17g, %.17g], "ok": true}' % (rng.randrange(10**6), rng.random(),
-                                                                          rng.gauss(0, 1)) for _ in range(size // 40 + 1))
+    record = b'{"time": %d, "pos": [%.17g, %.17g], "ok": true}'
+    text = b"".join(record % (rng.randrange(10**6), rng.random(), rng.gauss(0, 1)) for _ in range(size // 40 + 1))
     return text[:size]
 
 

@@ -428,7 +428,7 @@ class Link:
             signing.sign_outgoing(self.mav)
         self.splitter = FrameSplitter(self.transport.stream, signing, lean)
         self.on_frame = on_frame
-        self.on_peer_datagram: Callable[[bytes], bool] | None = None  # the owner's fast path: True if it took the datagram
+        self.on_peer_datagram: Callable[[bytes], bool] | None = None  # the owner's fast path: True if it took it
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
