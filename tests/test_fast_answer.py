@@ -1,0 +1,182 @@
+"""The bridge's fast answer (`bridge/fast_answer.py`) changes when the bridge answers, never what it
+logs, counts or flies: a lockstep run with it and one with the general path only (the same scenario,
+unsigned so that the frames' bytes can be compared, and signed) give the same MCAP messages, topic by
+topic, and the same counters; and it takes the common case only, declining everything else before
+anything changes."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from cosim import announced_port, uuv
+from uuv.mavlink.handover import CONNECTED, LISTENING
+from uuv.runlog.reader import read_run
+
+DURATION = 3.0
+# The controller's 10-Hz reference report follows its command in a datagram of its own: the bridge
+# logs it at the step it reads it in, this one or the next, however it answers (a matter of timing).
+REPORT_TOPICS = {f"/mavlink/in/{name}" for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET")}
+REPORT_IDS = {mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET}
+# Sent once per wall-clock second: how many, and at which steps, depends on the machine's speed
+WALL_CLOCK_TOPICS = {"/log", "/mavlink/in/HEARTBEAT", "/mavlink/out/HEARTBEAT"}
+BRIDGE = """
+import atexit, runpy, sys
+from bridge import fast_answer, vehicle
+answered, answer = [], fast_answer.FastAnswer.answer
+if sys.argv.pop(1) == "general":
+    vehicle.SimVehicle.fast_answer = False
+def counted(self, data):
+    taken = answer(self, data)
+    answered.extend([1] if taken else [])
+    return taken
+fast_answer.FastAnswer.answer = counted
+out = sys.argv.pop(1)
+atexit.register(lambda: open(out, "w").write(str(len(answered))))
+runpy.run_module("uuv", run_name="__main__")
+"""
+
+
+def _fly(out: Path, path: str, signing: list[str]) -> int:
+    """A lockstep paper_bgf run into `out`, the bridge on `path` ("fast" or "general"); the number of
+    commands the fast answer took."""
+    out.mkdir()
+    common = ["--scenario", "paper_bgf", "--duration", DURATION, *signing]
+    bridge = subprocess.Popen([sys.executable, "-c", BRIDGE, path, str(out / "answered"), "bridge", *map(str, common),
+                               "--mavlink", "udpin:127.0.0.1:0", "--log", str(out / "bridge.mcap"), "--summary",
+                               str(out / "bridge_summary.json")], stdout=subprocess.PIPE, text=True)
+    port = announced_port(bridge, LISTENING)
+    controller = subprocess.Popen(uuv("controller", *common, "--mavlink", f"udpout:127.0.0.1:{port}", "--log",
+                                      out / "controller.mcap", "--summary", out / "controller_summary.json"),
+                                  stdout=subprocess.PIPE, text=True)
+    announced_port(controller, CONNECTED)
+    assert (bridge.wait(120), controller.wait(120)) == (0, 0)
+    return int((out / "answered").read_text())
+
+
+def _messages(path: Path, raw: bool) -> dict:
+    """Per topic, (log time, message) of every message, the report's without its log time; `raw`:
+    the frames' bytes too (the report's apart), without their sequence number and CRC: the heartbeats,
+    sent by the wall clock, number the frames after them."""
+    topics = read_run(path).topics
+    for topic, records in topics.items():
+        for r in records:
+            if topic.startswith("/mavlink/") and topic != "/mavlink/raw":
+                r.message["header"].pop("seq")
+    messages = {topic: [(r.log_time if topic not in REPORT_TOPICS else None, r.message) for r in records]
+                for topic, records in topics.items() if topic not in WALL_CLOCK_TOPICS | {"/mavlink/raw"}}
+    if raw:
+        frames = [r for r in topics["/mavlink/raw"] if r.message[7] != mavlink.MAVLINK_MSG_ID_HEARTBEAT]
+        unnumbered = [(r.log_time, r.message[:4] + r.message[5:-2]) for r in frames]
+        messages["/mavlink/raw"] = [f for f, r in zip(unnumbered, frames) if r.message[7] not in REPORT_IDS]
+        messages["/mavlink/raw reports"] = [f[1] for f, r in zip(unnumbered, frames) if r.message[7] in REPORT_IDS]
+    return messages
+
+
+def _counters(path: Path) -> dict:
+    summary = json.loads(path.read_text())
+    for counts in (summary["messages_sent"], summary["messages_received"]):
+        counts.pop("HEARTBEAT")
+    return {k: summary[k] for k in ("counters", "messages_sent", "messages_received", "steps", "outcome")}
+
+
+@pytest.mark.parametrize("signing", [[], ["key"]], ids=["unsigned", "signed"])
+def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, signing):
+    if signing:
+        key = tmp_path / "key"
+        key.write_bytes(bytes(range(32)))
+        signing = ["--signing-key", str(key)]
+    answered = {path: _fly(tmp_path / path, path, signing) for path in ("fast", "general")}
+    steps = round(DURATION / 0.01)
+    # all but a few: the first (behind the controller's HEARTBEAT in its read) and the last (the time limit's)
+    assert answered["general"] == 0 and answered["fast"] >= 0.95 * steps
+    fast, general = (_messages(tmp_path / path / "bridge.mcap", raw=not signing) for path in ("fast", "general"))
+    assert fast.keys() == general.keys()
+    for topic in general:
+        assert fast[topic] == general[topic], topic
+    fast, general = (_counters(tmp_path / path / "bridge_summary.json") for path in ("fast", "general"))
+    assert fast == general
+
+
+def _vehicle(signing, frames: list):
+    """What `FastAnswer` reads and calls of a `SimVehicle` waiting for step 7's command, the plant and
+    the vehicle's own steps recorded in `frames`."""
+    from types import SimpleNamespace
+
+    from uuv.mavlink import wire
+
+    mav = mavlink.MAVLink(None, srcSystem=wire.VEHICLE_SYSTEM, srcComponent=wire.VEHICLE_COMPONENT)
+    if signing is not None:
+        signing.sign_outgoing(mav)
+    transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5), write=frames.append)
+    link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
+                           count=lambda *a: frames.append(("count", *a)), on_frame=None, sent={"ODOMETRY": 0},
+                           last_receive_wall=None)
+    outputs = np.zeros(36)
+    outputs[3] = 1.0
+    v = SimpleNamespace(link=link, signing=signing, peer=(wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT),
+                        full_scale=np.full(6, 100.0), k=7, dt=0.01, _waiting=(0.0, 0), _answered=False,
+                        plant=SimpleNamespace(outputs=outputs, step=lambda h: frames.append(("step", h))))
+    v.t_usec = wire.usec(v.k * v.dt)
+    v._drive = lambda wrench: frames.append(("drive", wrench))
+    v._accepted = lambda *a: frames.append(("accepted", *a[:1]))
+    v._stepped = lambda wrench: frames.append(("stepped",))
+    v._log_state = lambda: frames.append(("logged",))
+    return v
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace(signed):
+    """Every datagram that is not a whole armed command of the peer for the awaited step, with a good
+    CRC and (signed) a good signature, is declined before anything changes -- the signing streams
+    included -- so the general path sees it as it always did; the common case is answered."""
+    from bridge.fast_answer import FastAnswer
+    from uuv.mavlink import lean, wire
+    from uuv.mavlink.signing import Signing
+
+    key = bytes(range(32))
+    signing = Signing(key) if signed else None
+    controller = mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)
+    if signed:
+        Signing(key).sign_outgoing(controller)
+
+    def command(time_usec=70_000, wrench=(10.0, -20.0, 30.0, 0.0, 5.0, -1.0), mode=mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                mav=controller):
+        return bytes(lean.actuator_controls(time_usec, np.array(wrench), np.full(6, 100.0), mode).pack(mav))
+
+    stranger = mavlink.MAVLink(None, srcSystem=7, srcComponent=wire.CONTROLLER_COMPONENT)
+    if signed:
+        Signing(key).sign_outgoing(stranger)
+    good = command()
+    flipped = lambda frame, at: frame[:at] + bytes((frame[at] ^ 1,)) + frame[at + 1:]  # noqa: E731
+    declined = {"the next step's": command(80_000), "the last step's": command(60_000),
+                "disarmed": command(mode=0), "beyond full scale": command(wrench=(110.0, 0, 0, 0, 0, 0)),
+                "NaN": command(wrench=(float("nan"), 0, 0, 0, 0, 0)), "a stranger's": command(mav=stranger),
+                "a bad CRC": flipped(good, 10 + 81), "a damaged payload": flipped(good, 20),
+                "cut": good[:-1], "with a byte more": good + b"\0", "a heartbeat": bytes(
+                    wire.heartbeat(vehicle=False).pack(controller))}
+    if signed:
+        declined["a bad signature"] = flipped(good, len(good) - 1)
+        declined["unsigned"] = bytes(lean.actuator_controls(70_000, np.zeros(6), np.ones(6)).pack(
+            mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)))
+    frames = []
+    vehicle = _vehicle(signing, frames)
+    answer = FastAnswer(vehicle, last_step=100).answer
+    for what, data in declined.items():
+        assert answer(data) is False, what
+        assert frames == [] and (signing is None or signing.streams == {}), what
+    vehicle.link.transport.last_sender = ("127.0.0.1", 6)
+    assert answer(good) is False and frames == []  # from another address
+    vehicle.link.transport.last_sender = ("127.0.0.1", 5)
+    vehicle._waiting = None
+    assert answer(good) is False and frames == []  # not waiting for a command
+    vehicle._waiting = (0.0, 0)
+    assert answer(good) is True
+    kinds = [f[0] if isinstance(f, tuple) else "sent" for f in frames]
+    assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "logged"]
+    assert frames[0][1] == [float(np.float32(w / 100.0)) * 100.0 for w in (10.0, -20.0, 30.0, 0.0, 5.0, -1.0)]
+    assert answer(good) is False  # answered: what follows is the next step's, for the general path
