@@ -76,6 +76,9 @@ class ControllerProcess(LinkedProcess):
         super().__init__(scenario, url, log_path, summary_path=summary_path, signing=signing, wire=wire)
         self.timing = timing or ControllerTimeouts()
         self.controller = Controller(scenario)
+        if self.controller.kernel == "fast" and self.profile == "sim":
+            from .fast_answer import compiled
+            compiled()  # the fast path's compiled call, ready before the link opens (as the kernel)
         self.full_scale = np.array(scenario.full_scale)
         self.t_usec = 0
         self.tracking = TrackingFigures()  # the summary's figures, step by step (memory stays flat)
@@ -105,11 +108,13 @@ class ControllerProcess(LinkedProcess):
             return exit_codes.REFUSED
         self.commanding = True
         self._draw_reference()
+        answer = self._fast_answer()
+        answered = answer and answer.answered  # the type of what it handled
         self._wall_start = time.perf_counter()
         last_state = time.monotonic()
         while True:
-            for msg in pending or self.link.receive(self._poll_interval()):
-                result = self._handle(msg)
+            for msg in pending or self.link.receive(self._poll_interval(), answer):
+                result = msg.result() if type(msg) is answered else self._handle(msg)
                 if result == "state":
                     last_state = time.monotonic()
                 elif result is not None:
@@ -120,6 +125,14 @@ class ControllerProcess(LinkedProcess):
             if time.monotonic() - last_state > self.timing.state_timeout:
                 self._stop_on_silence()
                 return exit_codes.OK
+
+    def _fast_answer(self):
+        """The fast path from a lockstep ODOMETRY's datagram to its answer (`fast_answer.py`), or None
+        where it does not apply (the reference kernel, another profile, another wire)."""
+        if self.controller.kernel != "fast":
+            return None
+        from .fast_answer import FastAnswer  # numba: loaded already by the fast kernel
+        return FastAnswer(self) if FastAnswer.applies(self) else None
 
     def _prepare(self) -> bool:
         """What must be agreed with the vehicle before the first command (sim profile: nothing)."""
@@ -213,16 +226,24 @@ class ControllerProcess(LinkedProcess):
             return self._refuse("refused_by_law")
         self._last_usec = t_usec
         if self.controller.finished:
-            self._log_state(self.controller.last_step())
-            return self._disarm()
+            return self._flown()
         if (aborted := self._outside_envelope(t_usec, wrench)) is not None:
             self._log_state(self.controller.last_step())
             return aborted
         self._last_command = self._command(t_usec, wrench)
         self._send(self._last_command)
-        self._log_state(self.controller.last_step())  # after the answer: off the lockstep's critical path
-        self._report_reference(t_usec)
+        self._logged_step(t_usec)
         return "state"
+
+    def _flown(self) -> int:
+        """The step that flew the reference to its end: logged, then the vehicle disarmed."""
+        self._log_state(self.controller.last_step())
+        return self._disarm()
+
+    def _logged_step(self, t_usec: int) -> None:
+        """After a step's answer (off the lockstep's critical path): its log, the reference report."""
+        self._log_state(self.controller.last_step())
+        self._report_reference(t_usec)
 
     def _outside_envelope(self, t_usec: int, wrench) -> int | None:
         """Before each command: an exit code if the flight must stop here (sim profile: no envelope)."""

@@ -56,11 +56,18 @@ def pack(mav: mavlink.MAVLink, cls, payload: bytes) -> bytes:
     if signed:
         frame += bytes((signing.link_id,)) + signing.timestamp.to_bytes(8, "little")[:6]
         frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
-        signing.timestamp += 1
+    advance(mav, len(frame))
+    return frame
+
+
+def advance(mav: mavlink.MAVLink, length: int) -> None:
+    """`mav` after it sent a frame of `length` bytes (`pack`'s, or one the controller's fast path
+    framed): the sequence number, the signing timestamp and the totals move as in `MAVLink.send`."""
+    if mav.signing.sign_outgoing:
+        mav.signing.timestamp += 1
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
-    mav.total_bytes_sent += len(frame)
-    return frame
+    mav.total_bytes_sent += length
 
 
 @dataclass(frozen=True, slots=True)

@@ -451,18 +451,30 @@ class Link:
         else:
             self.mav.send(message)
             frame, logged = bytes(message.get_msgbuf()), message
-        self.sent[message.get_type()] += 1
-        if self.on_frame:
-            self.on_frame("out", frame, logged)
+        self.count_out(message.get_type(), frame, logged)
         return frame
 
-    def receive(self, timeout: float = 0.0) -> list:
+    def count_out(self, kind: str, frame: bytes, message=None) -> None:
+        """A frame of type `kind` sent: counted, and handed to `on_frame` (`message` None: the log
+        decodes its copy off the loop). `send`'s, and the controller's fast path's after its `sendto`."""
+        self.sent[kind] += 1
+        if self.on_frame:
+            self.on_frame("out", frame, message)
+
+    def receive(self, timeout: float = 0.0, answer: Callable[[bytes], object] | None = None) -> list:
+        """The messages waiting (after up to `timeout` s). `answer`: tried first on each datagram of the
+        latched peer's own queue; what it returns (not None: it has handled the datagram, counting
+        and logging included) is put in the list in the message's place, None sends the datagram
+        on the general path (the controller's fast path, `controller/fast_answer.py`)."""
         quiet = self._wait(timeout) if timeout > 0 else False
         messages, transport = [], self.transport
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
                 break
-            self._take(data, messages)
+            if answer is None or (handled := answer(data)) is None:
+                self._take(data, messages)
+            else:
+                messages.append(handled)
             if not transport.peer_waiting():
                 break  # its queue is empty: no read that can only fail with EAGAIN (~3 us a receive)
         if quiet:
@@ -562,10 +574,18 @@ class Link:
         self.transport.reply_to(address)
 
     def _count(self, message, stranger: bool = False) -> None:
-        self.received[message.get_type()] += 1
-        source = (message.get_srcSystem(), message.get_srcComponent())
+        self.count_in(message.get_type(), (message.get_srcSystem(), message.get_srcComponent()), message.get_seq(),
+                      stranger, message=message)
+
+    def count_in(self, kind: str, source: tuple, seq: int, stranger: bool = False, frame: bytes | None = None,
+                 message=None) -> None:
+        """A frame of type `kind` received and passed: counted, its sequence number followed (the
+        peer's), and handed to `on_frame` (`frame` None: `message`'s bytes; `message` None: the log
+        decodes its copy off the loop, as for a frame sent). The general path's, and the controller's
+        fast path's after its `sendto`."""
+        self.received[kind] += 1
         if not stranger:
-            last, seq = self._last_seq.get(source), message.get_seq()
+            last = self._last_seq.get(source)
             ahead = None if last is None else (seq - last) % 256
             if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
                 self.sequence_gaps += ahead - 1 if ahead else 0
@@ -576,7 +596,7 @@ class Link:
                     self.unlogged += 1
                     return
                 self._strangers_logged += 1
-            self.on_frame("in", bytes(message.get_msgbuf()), message)
+            self.on_frame("in", bytes(message.get_msgbuf()) if frame is None else frame, message)
 
     def close(self) -> None:
         self.transport.close()

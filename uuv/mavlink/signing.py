@@ -204,27 +204,46 @@ class Signing:
     def check(self, frame: bytes) -> str | None:
         """None if `frame` may pass (then its stream's timestamp advances), else the reason to drop it:
         "unsigned", "bad_signature" or "replayed". Only frames whose HMAC verifies are looked at further."""
+        verdict = self.verdict(frame)
+        if isinstance(verdict, str):
+            return verdict
+        if verdict is not None:
+            self.accept(*verdict)
+        return None
+
+    def verdict(self, frame: bytes) -> str | tuple | None:
+        """`check` without its effect: the reason to drop `frame`, or the (stream, timestamp) that
+        `accept` records, or None (an unsigned frame that may pass). Why apart: the controller's fast
+        path answers a state before it records it, and a state it cannot answer goes on to the
+        general path, whose `check` must then see the stream as it was."""
         signed = frame[0] == _MAGIC_V2 and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED
         if not signed:
             return None if frame[0] == _MAGIC_V2 and _message_id(frame) in self.allow_unsigned else "unsigned"
         digest = hashlib.sha256(self.key + frame[:-6]).digest()[:6]
         if not hmac.compare_digest(digest, frame[-6:]):
             return "bad_signature"
-        link_id = frame[-SIGNATURE_LEN]
         timestamp = int.from_bytes(frame[-12:-6], "little")
         if timestamp <= self.floor:
             return "replayed"  # at or before what this key had seen when we started: an earlier run's
-        stream = (link_id, frame[5], frame[6])
+        stream = (frame[-SIGNATURE_LEN], frame[5], frame[6])  # link id, system, component
         last = self.streams.get(stream)
         if last is None:
             if timestamp + NEW_STREAM_WINDOW < wall_timestamp():
                 return "replayed"
         elif timestamp <= last:
             return "replayed"
-        if self.window is not None:
-            self.window.cover(timestamp)  # kept before it is accepted: a SIGKILL from here on loses nothing
+        return stream, timestamp
+
+    def accept(self, stream: tuple, timestamp: int) -> None:
+        """Record a frame `verdict` let pass: the kept window covers it, its stream's timestamp advances."""
+        self.cover(timestamp)
         self.streams[stream] = timestamp
-        return None
+
+    def cover(self, timestamp: int) -> None:
+        """Before a frame of `timestamp` takes effect: the kept window reaches beyond it (a SIGKILL from
+        here on loses nothing)."""
+        if self.window is not None:
+            self.window.cover(timestamp)
 
     def sign_outgoing(self, mav: mavlink.MAVLink, link_id: int = 0) -> None:
         """Make `mav` sign what it packs (pymavlink's packing is sound; only its checking is not),

@@ -1,0 +1,328 @@
+"""The controller process's fast path (issue 14, the MAVLink loop's target with kernel = "fast"): from a
+lockstep ODOMETRY's datagram to its HIL_ACTUATOR_CONTROLS's `sendto` in one compiled call.
+
+Why: with the fast kernel the law costs ~24 us, but the Python around it -- splitting, decoding and
+counting the frame, `state_from_odometry`, the command packed and framed -- cost ~130 us more on the
+critical path (README "Where a fast-kernel lockstep step goes"). Here the common case, a valid
+lockstep ODOMETRY of the attached vehicle on its own socket, takes: the signature's check
+(`Signing.verdict`: hashlib, one call), one numba call (`answer` below: the frame's checks, its
+decoding from the fixed layout, the state's checks, the fast kernel's step, the command's payload,
+CRC and header packed into a preallocated buffer, in place of `lean.decode`, `state_from_odometry`,
+`Controller.update` and `lean.pack`), the command's signature (hashlib, one call) and the `sendto`.
+Everything else the general path does for that state -- recording the signature's timestamp,
+counting and logging both frames, the controller's state, the log's `/controller/state`, the 10-Hz
+reference report, the timing figures -- follows the `sendto`, in the same order, with the same
+values (tests/test_fast_answer.py compares both paths' counters and logs).
+
+What it takes is a strict subset of what the general path answers: the compiled call answers only
+when every check passes with a margin (the quaternion norm and the speed bounds 1e-9 inside theirs,
+since `math.hypot` and a square root may differ in the last bit), and moves no state otherwise; the
+datagram then goes to the general path (`Link.receive`'s `answer`), which refuses it, or answers it,
+exactly as before: every counter keeps its reason. HEARTBEATs, every other message, a re-sent
+state, the reference kernel, the ArduSub profile and `--wire pymavlink` never come here.
+
+The compiled function calls the fast kernel's `step`; numba's cache does not follow a call into
+another file, so the function closes over a hash of the kernel's sources (`_stamp`), which is part of
+the cache's key: a changed kernel compiles this function again (~20-40 s once) instead of loading a
+copy with the old kernel inside.
+"""
+
+import hashlib
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from uuv.mavlink import lean, wire
+
+from . import _fast_kernel, fast
+
+numba = fast._numba()  # imported by `_fast_kernel` already, with its cache under UUV_COSIM_CACHE
+
+ODOMETRY, CONTROLS = mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message
+KEY_LEN = 32  # the out buffer starts with the signing key: SHA-256(key + frame) is then one call
+ODOMETRY_SIZE, CONTROLS_SIZE = ODOMETRY.unpacker.size, CONTROLS.unpacker.size  # 233, 81 bytes
+MARGIN = 1e-9  # how far inside the wire's bounds a state must be for the fast path (see above)
+
+# --- what the compiled call returns -------------------------------------------------------------------
+ANSWERED, FINISHED, NOT_MINE, KERNEL_FAILED = 0, 1, 2, 3  # sent; stepped, the reference flown (no command);
+# nothing moved (the general path's); stepped but the kernel's gain failed (`Controller.fast_failure`)
+
+# --- io (int64): in, then out --------------------------------------------------------------------------
+(IO_PEER_SYSTEM, IO_PEER_COMPONENT, IO_SYSTEM, IO_COMPONENT, IO_SIGNED, IO_LINK_ID, IO_THRUSTERS,
+ IO_LAST_USEC, IO_SEQ, IO_TIMESTAMP, IO_TIME_USEC, IO_LENGTH) = range(12)
+N_IO = 12
+# --- fio (float64): the limits of `Controller.finished`, the full scale, the measurement -------------
+F_LAST_TIME, F_DURATION_END, F_TIME_LIMIT_END, F_FULL_SCALE, F_POS, F_QUAT, F_NU = 0, 1, 2, 3, 9, 12, 16
+N_F = 22
+
+
+def _stamp() -> int:
+    """A hash of the fast kernel's sources, closed over by the compiled function (see above)."""
+    here = Path(__file__).parent
+    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in ("fast.py", "_fast_kernel.py")))
+    return int.from_bytes(digest.digest()[:7], "little")
+
+
+@numba.njit(cache=True, nogil=True)
+def _crc(data, start, end, extra):
+    """CRC-16/MCRF4XX of data[start:end] then `extra` (MAVLink's X.25 `crc_accumulate`; `lean` uses fastcrc's)."""
+    value = 0xFFFF
+    for i in range(start, end + 1):
+        byte = data[i] if i < end else extra
+        tmp = (byte ^ (value & 0xFF)) & 0xFF
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        value = ((value >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return value
+
+
+def _compile():
+    """The compiled answer (compiled, or loaded from UUV_COSIM_CACHE/numba). Only plain numbers are
+    closed over (the cache's key pickles them); the kernel's step and `_crc` are module globals."""
+    types = numba.types
+    vector, matrix = types.float64[::1], types.float64[:, ::1]
+    signature = types.int64(types.Array(types.uint8, 1, "C", readonly=True), types.int64[::1], vector,
+                            types.uint8[::1], types.uint8[::1], types.int64[::1], vector, vector, vector, vector,
+                            vector, vector, matrix, matrix, matrix, matrix, matrix, matrix, matrix, matrix, vector)
+    stamp = _stamp()
+    odometry_id, odometry_extra, odometry_size = ODOMETRY.id, ODOMETRY.crc_extra, ODOMETRY_SIZE
+    controls_id, controls_extra, controls_size = CONTROLS.id, CONTROLS.crc_extra, CONTROLS_SIZE
+    local_ned, body_frd = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD
+    armed, lockstep, signed_flag = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, \
+        mavlink.MAVLINK_IFLAG_SIGNED
+    max_jump = wire.usec(wire.MAX_TIME_JUMP_S)
+    quaternion_slack, max_position = wire.QUATERNION_SLACK - MARGIN, wire.MAX_POSITION_M
+    max_speed, max_rate = wire.MAX_SPEED_M_S - MARGIN, wire.MAX_RATE_RAD_S - MARGIN
+    ok, not_positive_definite = fast.OK, fast.NOT_POSITIVE_DEFINITE
+    magic, signature_len = lean.MAGIC_V2, lean.SIGNATURE_LEN
+    o_tau_applied, a_command, s_sigma = fast.O_TAU_APP, fast.A_COMMAND, fast.S_SIGMA
+
+    @numba.njit(signature, cache=True, error_model="numpy", nogil=True)
+    def answer(frame, io, fio, payload, out, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity,
+               Y_velocity, nav_P, history, att_P, att_history, allocation, row):
+        """The answer to one datagram (see the module's docstring); NOT_MINE before any state moves."""
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return NOT_MINE
+        # the frame: one whole signed (or, unsigned link, unsigned) ODOMETRY of the attached vehicle, its CRC
+        n, signed = frame.shape[0], io[IO_SIGNED]
+        if n < 12 or frame[0] != magic or frame[2] != (signed_flag if signed else 0):
+            return NOT_MINE
+        length = frame[1]
+        if n != 12 + length + (signature_len if signed else 0) or length < 1 or length > odometry_size:
+            return NOT_MINE
+        if (frame[7] | frame[8] << 8 | frame[9] << 16) != odometry_id:
+            return NOT_MINE
+        if frame[5] != io[IO_PEER_SYSTEM] or frame[6] != io[IO_PEER_COMPONENT]:
+            return NOT_MINE
+        if _crc(frame, 1, 10 + length, odometry_extra) != (frame[10 + length] | frame[11 + length] << 8):
+            return NOT_MINE
+        # decoded from the fixed layout (MAVLink 2's trimmed trailing zeros restored)
+        for i in range(odometry_size):
+            payload[i] = frame[10 + i] if i < length else 0
+        time_usec = payload[0:8].view(np.int64)[0]
+        values = payload[8:60].view(np.float32)  # x y z, q[4], vx vy vz, p q r
+        if payload[228] != local_ned or payload[229] != body_frd:
+            return NOT_MINE
+        squares, speed, rate, position = 0.0, 0.0, 0.0, 0.0
+        for i in range(13):
+            v = np.float64(values[i])
+            if not np.isfinite(v):
+                return NOT_MINE
+            fio[F_POS + i] = v
+            if i < 3:
+                position = max(position, abs(v))
+            elif i < 7:
+                squares += v * v
+            elif i < 10:
+                speed += v * v
+            else:
+                rate += v * v
+        if (abs(np.sqrt(squares) - 1.0) > quaternion_slack or position > max_position
+                or np.sqrt(speed) > max_speed or np.sqrt(rate) > max_rate):
+            return NOT_MINE
+        # the time: a new state, not a leap (the first state: any time)
+        last_usec = io[IO_LAST_USEC]
+        if time_usec < 0 or (last_usec >= 0 and (time_usec <= last_usec or time_usec > last_usec + max_jump)):
+            return NOT_MINE
+        t = time_usec * 1e-6
+        last = fio[F_LAST_TIME]
+        if not np.isnan(last) and not t > last:
+            return NOT_MINE
+        # the law
+        code = _fast_kernel.step(t, 0.0 if np.isnan(last) else t - last, fio[F_POS:F_POS + 3], fio[F_QUAT:F_QUAT + 4],
+                    fio[F_NU:F_NU + 6], ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity, nav_P,
+                    history, att_P, att_history, allocation, row)
+        if code != ok:
+            return KERNEL_FAILED if code == not_positive_definite else NOT_MINE
+        io[IO_TIME_USEC] = time_usec
+        fio[F_LAST_TIME] = t
+        io[IO_LAST_USEC] = time_usec
+        if st[s_sigma] >= fio[F_DURATION_END] or t >= fio[F_TIME_LIMIT_END]:
+            return FINISHED
+        # the command's payload: time_usec, flags, controls[16], mode (lean.actuator_controls' values)
+        for i in range(controls_size):
+            payload[i] = 0
+        payload[0:8].view(np.int64)[0] = time_usec
+        payload[8:16].view(np.int64)[0] = lockstep
+        controls = payload[16:80].view(np.float32)
+        if io[IO_THRUSTERS]:
+            for i in range(allocation.shape[0]):
+                controls[i] = np.float32(allocation[i, a_command])
+        else:
+            for i in range(6):
+                controls[i] = np.float32(row[o_tau_applied + i] / fio[F_FULL_SCALE + i])
+        payload[80] = armed
+        kept = controls_size
+        while kept > 1 and payload[kept - 1] == 0:  # MAVLink 2 drops trailing zeros, keeping one byte
+            kept -= 1
+        # the frame (lean.pack's), after the key
+        at = KEY_LEN
+        out[at], out[at + 1], out[at + 2], out[at + 3] = magic, kept, signed_flag if signed else 0, 0
+        out[at + 4], out[at + 5], out[at + 6] = io[IO_SEQ], io[IO_SYSTEM], io[IO_COMPONENT]
+        out[at + 7], out[at + 8], out[at + 9] = controls_id & 0xFF, (controls_id >> 8) & 0xFF, controls_id >> 16
+        for i in range(kept):
+            out[at + 10 + i] = payload[i]
+        value = _crc(out, at + 1, at + 10 + kept, controls_extra)
+        end = at + 10 + kept
+        out[end], out[end + 1] = value & 0xFF, value >> 8
+        end += 2
+        if signed:
+            out[end] = io[IO_LINK_ID]
+            timestamp = io[IO_TIMESTAMP]
+            for i in range(6):
+                out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
+            end += 7 + 6  # the signature's 6 bytes: SHA-256, after the call
+        io[IO_LENGTH] = end - at
+        return ANSWERED
+
+    return answer
+
+
+_ANSWER = None
+
+
+def compiled():
+    """The compiled answer, compiled (~20-40 s once) or loaded from the cache (~0.1 s) on first use."""
+    global _ANSWER
+    if _ANSWER is None:
+        _ANSWER = _compile()
+    return _ANSWER
+
+
+class Answered:
+    """What `FastAnswer` puts in `Link.receive`'s list for a datagram it handled: `result()` is what
+    the process's loop takes from `_handle` for the message ("state", or the end of the flight)."""
+
+    __slots__ = ("result",)
+
+    def __init__(self, result):
+        self.result = result
+
+
+STATE = Answered(lambda: "state")
+
+
+class FastAnswer:
+    """The fast path of one `ControllerProcess` (see the module's docstring): `Link.receive`'s `answer`."""
+
+    answered = Answered
+
+    @staticmethod
+    def applies(process) -> bool:
+        """Whether `process` (fast kernel) can take the fast path: the sim profile, the lean wire, a
+        UDP link, a little-endian machine (the layouts are read in place), eight thrusters in
+        thruster mode (HIL_ACTUATOR_CONTROLS' eight)."""
+        allocator = process.controller.allocator
+        return (type(process).profile == "sim" and process.link.lean and not process.link.transport.stream
+                and sys.byteorder == "little" and (allocator is None or allocator.thrusters == 8))
+
+    def __init__(self, process):
+        self.process, self.link, self.controller = process, process.link, process.controller
+        self.law = self.controller._fast
+        self._answer = compiled()
+        self.signing = process.link.signing
+        self.io = np.zeros(N_IO, dtype=np.int64)
+        self.fio = np.zeros(N_F)
+        self.payload = np.zeros(ODOMETRY_SIZE + 7, dtype=np.uint8)  # the state's, then the command's
+        self.buffer = bytearray(KEY_LEN + 10 + CONTROLS_SIZE + 2 + lean.SIGNATURE_LEN)
+        self.out = np.frombuffer(self.buffer, dtype=np.uint8)
+        self.view = memoryview(self.buffer)
+        io, fio, mav = self.io, self.fio, self.link.mav
+        io[IO_SYSTEM], io[IO_COMPONENT] = mav.srcSystem, mav.srcComponent
+        io[IO_SIGNED] = self.signing is not None
+        if self.signing is not None:
+            self.buffer[:KEY_LEN] = self.signing.key
+            io[IO_LINK_ID] = mav.signing.link_id
+        io[IO_THRUSTERS] = self.controller.allocator is not None
+        run, slack = process.scenario.run, 1e-9 * process.scenario.run.dt  # as `Controller.finished`
+        fio[F_DURATION_END], fio[F_TIME_LIMIT_END] = run.duration - slack, run.time_limit - slack
+        fio[F_FULL_SCALE:F_FULL_SCALE + 6] = process.full_scale
+        self._arrays = self.law._arrays
+
+    def __call__(self, data: bytes) -> Answered | None:
+        """The datagram `data` of the attached peer answered (an `Answered`), or None: the general
+        path's, nothing moved."""
+        received = time.monotonic()
+        process, link, io, mav = self.process, self.link, self.io, self.link.mav
+        if len(data) < 12 or data[7] != 0x4B or data[8] != 1 or data[9] or process.peer is None:
+            return None  # not an ODOMETRY (0x14B): no hashing for it
+        signing, verdict = self.signing, None
+        if signing is not None:
+            verdict = signing.verdict(data)
+            if type(verdict) is not tuple:
+                return None
+            signing.cover(verdict[1])
+            signing.keep_near_wall_clock(mav)
+            signing.cover_outgoing(mav)
+            io[IO_TIMESTAMP] = mav.signing.timestamp
+        io[IO_PEER_SYSTEM], io[IO_PEER_COMPONENT] = process.peer
+        io[IO_LAST_USEC] = -1 if process._last_usec is None else process._last_usec
+        self.fio[F_LAST_TIME] = np.nan if self.controller._time is None else self.controller._time
+        io[IO_SEQ] = mav.seq
+        code = self._answer(np.frombuffer(data, dtype=np.uint8), io, self.fio, self.payload, self.out, *self._arrays)
+        if code == NOT_MINE:
+            return None
+        if code == ANSWERED:
+            n = int(io[IO_LENGTH])
+            if signing is not None:
+                self.buffer[KEY_LEN + n - 6:KEY_LEN + n] = hashlib.sha256(self.view[:KEY_LEN + n - 6]).digest()[:6]
+            link.transport.write(self.view[KEY_LEN:KEY_LEN + n])
+            sent = time.monotonic()
+        # -- after the answer: what the general path does for this state, in its order ---------------
+        if verdict is not None:
+            signing.accept(*verdict)
+        link.last_receive_wall = received
+        link.count_in("ODOMETRY", process.peer, data[4], frame=data)  # logged at the last step's time, as there
+        t_usec = int(io[IO_TIME_USEC])
+        process.t_usec = t_usec
+        if code == KERNEL_FAILED:
+            return Answered(lambda: self._failed(t_usec))
+        process._last_usec = t_usec
+        controller = self.controller
+        controller._time, controller._state = t_usec * 1e-6, None
+        if controller.allocator is not None:
+            controller.thrusters = self.law.allocated()
+        if code == FINISHED:
+            return Answered(process._flown)
+        frame = bytes(self.view[KEY_LEN:KEY_LEN + n])
+        lean.advance(mav, len(frame))
+        kept = frame[1]
+        process._last_command = lean.Outgoing(CONTROLS, frame[10:10 + kept] + bytes(CONTROLS_SIZE - kept))
+        link.count_out(CONTROLS.msgname, frame)
+        process.last_command_wall = sent
+        process._logged_step(t_usec)
+        process.compute_s.append(sent - received)
+        process.state_wall.append(received)
+        return STATE
+
+    def _failed(self, t_usec: int):
+        """The kernel's gain failed: what `_handle` makes of the error `Controller.update` raises there."""
+        try:
+            raise self.controller.fast_failure(t_usec * 1e-6, *np.split(self.fio[F_POS:F_NU + 6], (3, 7)),
+                                                fast.NOT_POSITIVE_DEFINITE)
+        except Exception:
+            self.process._event("error", f"error handling ODOMETRY: {traceback.format_exc(limit=3)}")
+            return self.process._refuse("handler_error")

@@ -1,0 +1,202 @@
+"""The controller process's fast path (controller/fast_answer.py) against its general path: the same
+datagrams on the vehicle's own socket -- valid states, and one of each refusal -- give the same
+answers, counters and logs, and its command frames are pymavlink's."""
+
+import math
+import re
+import socket
+import threading
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+import uuv.mavlink.lifetime
+
+pytest.importorskip("numba")
+
+from controller.fast_answer import FastAnswer
+from controller.process import ControllerProcess, ControllerTimeouts
+from uuv.mavlink import wire
+from uuv.mavlink.signing import Signing, wall_timestamp
+from uuv.runlog.writer import RunLog
+from uuv.scenario import load_scenario
+
+
+VEHICLE = (wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT)
+KEY = bytes(range(32))
+
+
+class Vehicle:
+    """The bridge's side, scripted: frames signed with KEY from timestamps fixed in advance, so both
+    paths get the very same bytes."""
+
+    def __init__(self, source=VEHICLE, signed: bool = True):
+        self.mav = mavlink.MAVLink(None, srcSystem=source[0], srcComponent=source[1])
+        if signed:
+            self.mav.signing.secret_key, self.mav.signing.sign_outgoing = KEY, True
+            self.mav.signing.timestamp = wall_timestamp()
+
+    def frame(self, message) -> bytes:
+        return message.pack(self.mav)
+
+
+def _odometry(k: int, dt: float, **changes) -> mavlink.MAVLink_odometry_message:
+    pos, quat, nu = [0.01 * k, -0.02 * k, 0.5], [math.cos(0.01 * k), 0.0, 0.0, math.sin(0.01 * k)], [0.1] * 6
+    message = wire.odometry(changes.pop("time_usec", wire.usec(k * dt)), pos, quat, nu)
+    for name, value in changes.items():
+        setattr(message, name, value)
+    return message
+
+
+def _resigned(frame: bytes, index: int) -> bytes:
+    """`frame` with byte `index` changed and its signature made again: a bad CRC under a valid signature."""
+    import hashlib
+    damaged = bytearray(frame)
+    damaged[index] ^= 0x55
+    damaged[-6:] = hashlib.sha256(KEY + bytes(damaged[:-6])).digest()[:6]
+    return bytes(damaged)
+
+
+def _script(dt: float) -> list[tuple[str, bytes]]:
+    """(kind, datagram): "attach" the vehicle's HEARTBEAT, "state" wants an answer, "bad" none: the
+    refusals, between valid states."""
+    vehicle, stranger, unsigned = Vehicle(), Vehicle((7, 1)), Vehicle(signed=False)
+    script, k = [("attach", vehicle.frame(wire.heartbeat(vehicle=True)))], 0
+
+    def state(**changes):
+        return vehicle.frame(_odometry(k, dt, **changes))
+
+    for k in range(3):
+        script.append(("state", state()))
+    good = script[-1][1]
+    script += [
+        ("bad", unsigned.frame(_odometry(k, dt))),  # unsigned
+        ("bad", good[:-1] + bytes((good[-1] ^ 1,))),  # bad_signature
+        ("bad", good),  # replayed
+        ("bad", _resigned(state(), 20)),  # bad_crc
+        ("bad", stranger.frame(_odometry(k + 1, dt))),  # wrong_source
+        ("bad", state(time_usec=wire.usec((k + 1) * dt), frame_id=mavlink.MAV_FRAME_BODY_FRD)),  # bad_frame
+        ("bad", state(time_usec=wire.usec((k + 1) * dt), x=math.nan)),  # non_finite
+        ("bad", state(time_usec=wire.usec((k + 1) * dt), q=[1.01, 0.0, 0.0, 0.0])),  # out_of_range
+        ("bad", state(time_usec=wire.usec((k + 1) * dt), y=2e5)),  # out_of_range
+        ("bad", state(time_usec=wire.usec((k - 1) * dt))),  # stale_time
+        ("bad", state(time_usec=wire.usec(k * dt + 2.0))),  # future_time
+        ("bad", state()[:-3]),  # truncated
+        ("bad", vehicle.frame(wire.heartbeat(vehicle=True))),  # a HEARTBEAT on the state's socket
+        ("bad", vehicle.frame(wire.heartbeat(vehicle=True)) + state(time_usec=1)),  # two frames: stale_time
+        ("state", state()),  # the same time again: the last answer re-sent
+    ]
+    k += 1
+    script.append(("state", state(vx=wire.MAX_SPEED_M_S, vy=0.0, vz=0.0)))  # on the wire's bound: the general path's (the margin)
+    for k in range(k + 1, 400):
+        script.append(("state", state()))
+    return script, vehicle
+
+
+def _fly(tmp_path, name: str, fast: bool, monkeypatch) -> dict:
+    """The controller process against the script, on the fast path or not; what came out of it."""
+    scenario = load_scenario("paper_bgf").updated({"controller.kernel": "fast", "run.duration": 0.3})
+    script, vehicle = _script(scenario.run.dt)
+    monkeypatch.setattr(uuv.mavlink.lifetime, "HEARTBEAT_PERIOD", 1e9)  # one HEARTBEAT: the same sequence numbers
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(10)
+    process = ControllerProcess(scenario, f"udpout:127.0.0.1:{sock.getsockname()[1]}", tmp_path / f"{name}.mcap",
+                                timing=ControllerTimeouts(connect_timeout=30, state_timeout=30, ack_timeout=30),
+                                signing=Signing(KEY))
+    answered = []
+    if fast:  # count what the fast path answered itself
+        call = FastAnswer.__call__
+        monkeypatch.setattr(FastAnswer, "__call__", lambda self, data: answered.append(call(self, data)) or answered[-1])
+    else:
+        monkeypatch.setattr(process, "_fast_answer", lambda: None)
+    process.log = RunLog(process.log_path, "controller", background="idle", link={})
+    process.link = process._open_link()
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(code=process._fly()))
+    thread.start()
+    received = []
+
+    def until(kind, time_usec=None):
+        while True:
+            data, address = sock.recvfrom(65535)
+            received.append(data)
+            msg = mavlink.MAVLink(None).decode(bytearray(data))
+            if msg.get_type() == kind and (time_usec is None or msg.time_usec == time_usec):
+                return address
+            if msg.get_type() == "COMMAND_LONG":
+                return None
+
+    address = until("HEARTBEAT")
+    for kind, datagram in script:
+        sock.sendto(datagram, address)
+        if kind == "state":
+            time_usec = mavlink.MAVLink(None).decode(bytearray(datagram)).time_usec
+            if until("HIL_ACTUATOR_CONTROLS", time_usec) is None:
+                break
+    sock.sendto(vehicle.frame(mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0,
+                                                                  wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT)),
+                 address)
+    sock.sendto(vehicle.frame(wire.heartbeat(vehicle=True, active=False)), address)
+    thread.join(60)
+    process.log.close()
+    process.link.close()
+    sock.close()
+    assert result["code"] == 0 and process.outcome == "complete"
+    return {"process": process, "received": received, "log": _messages(process.log_path),
+            "answered": sum(a is not None for a in answered), "states": len(process.compute_s)}
+
+
+def _messages(path) -> list:
+    with open(path, "rb") as f:
+        return [(channel.topic, message.log_time, message.data) for _, channel, message in
+                make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _unsigned_part(frame: bytes) -> bytes:
+    """A signed frame up to its link id: what does not depend on the wall clock (each run's script is
+    signed anew)."""
+    return frame[:-12]
+
+
+def test_the_fast_path_answers_counts_and_logs_as_the_general_path(tmp_path, monkeypatch):
+    fast, general = _fly(tmp_path, "fast", True, monkeypatch), _fly(tmp_path, "general", False, monkeypatch)
+    a, b = fast["process"], general["process"]
+    assert fast["answered"] == fast["states"] - 2  # all but the re-sent state and the one on the bound
+    assert fast["answered"] > 20 and general["answered"] == 0
+    assert a.counters() == b.counters()
+    assert {"rejected_frame_unsigned", "rejected_frame_bad_signature", "rejected_frame_replayed",
+            "rejected_frame_bad_crc", "rejected_frame_truncated", "rejected_wrong_source", "rejected_bad_frame",
+            "rejected_non_finite", "rejected_out_of_range", "rejected_stale_time",
+            "rejected_future_time"} <= set(a.counters())
+    assert a.counters()["rejected_out_of_range"] == 2 and a.counters()["rejected_stale_time"] == 2
+    assert (a.link.sent, a.link.received) == (b.link.sent, b.link.received)
+    assert len(a.compute_s) == len(b.compute_s) and a.tracking.summary() == b.tracking.summary()
+    assert [_unsigned_part(f) for f in fast["received"]] == [_unsigned_part(f) for f in general["received"]]
+    assert len(fast["log"]) == len(general["log"])
+    for (topic, time, data), (topic_b, time_b, data_b) in zip(fast["log"], general["log"]):
+        assert (topic, time) == (topic_b, time_b)
+        if topic == "/mavlink/raw" and data[0] == 0xFD and data[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+            data, data_b = _unsigned_part(data), _unsigned_part(data_b)
+        if topic == "/log":  # each run's vehicle has a port of its own
+            data, data_b = (re.sub(rb"127\.0\.0\.1:\d+", b"PORT", d) for d in (data, data_b))
+        assert data == data_b, topic
+
+
+def test_the_fast_paths_command_is_pymavlinks_frame_signed(tmp_path, monkeypatch):
+    """Each command the fast path sent, packed again by pymavlink from its fields, sequence number,
+    link id and timestamp: the same bytes, the signature included."""
+    fast = _fly(tmp_path, "fast", True, monkeypatch)
+    commands = [f for f in fast["received"] if f[7] == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+    assert len(commands) > 20
+    for frame in commands:
+        msg = mavlink.MAVLink(None).decode(bytearray(frame))
+        mav = mavlink.MAVLink(None, srcSystem=frame[5], srcComponent=frame[6])
+        mav.seq = frame[4]
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.link_id = KEY, True, frame[-13]
+        mav.signing.timestamp = int.from_bytes(frame[-12:-6], "little")
+        again = mavlink.MAVLink_hil_actuator_controls_message(msg.time_usec, msg.controls, msg.mode, msg.flags)
+        assert again.pack(mav) == frame
+    assert np.isfinite([mavlink.MAVLink(None).decode(bytearray(f)).controls[0] for f in commands]).all()
