@@ -6,6 +6,7 @@ import math
 import re
 import socket
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ import uuv.mavlink.lifetime
 
 pytest.importorskip("numba")
 
-from controller.fast_answer import FastAnswer
+from controller.fast_answer import STATE, FastAnswer
 from controller.process import ControllerProcess, ControllerTimeouts
 from uuv.mavlink import wire
 from uuv.mavlink.signing import Signing, wall_timestamp
@@ -59,10 +60,10 @@ def _resigned(frame: bytes, index: int) -> bytes:
     return bytes(damaged)
 
 
-def _script(dt: float) -> list[tuple[str, bytes]]:
+def _script(dt: float, signed: bool) -> list[tuple[str, bytes]]:
     """(kind, datagram): "attach" the vehicle's HEARTBEAT, "state" wants an answer, "bad" none: the
-    refusals, between valid states."""
-    vehicle, stranger, unsigned = Vehicle(), Vehicle((7, 1)), Vehicle(signed=False)
+    refusals, between valid states (unsigned: those that do not need a signature)."""
+    vehicle, stranger, unsigned = Vehicle(signed=signed), Vehicle((7, 1), signed=signed), Vehicle(signed=False)
     script, k = [("attach", vehicle.frame(wire.heartbeat(vehicle=True)))], 0
 
     def state(**changes):
@@ -71,11 +72,14 @@ def _script(dt: float) -> list[tuple[str, bytes]]:
     for k in range(3):
         script.append(("state", state()))
     good = script[-1][1]
+    if signed:
+        script += [
+            ("bad", unsigned.frame(_odometry(k, dt))),  # unsigned
+            ("bad", good[:-1] + bytes((good[-1] ^ 1,))),  # bad_signature
+            ("bad", good),  # replayed
+            ("bad", _resigned(state(), 20)),  # bad_crc
+        ]
     script += [
-        ("bad", unsigned.frame(_odometry(k, dt))),  # unsigned
-        ("bad", good[:-1] + bytes((good[-1] ^ 1,))),  # bad_signature
-        ("bad", good),  # replayed
-        ("bad", _resigned(state(), 20)),  # bad_crc
         ("bad", stranger.frame(_odometry(k + 1, dt))),  # wrong_source
         ("bad", state(time_usec=wire.usec((k + 1) * dt), frame_id=mavlink.MAV_FRAME_BODY_FRD)),  # bad_frame
         ("bad", state(time_usec=wire.usec((k + 1) * dt), x=math.nan)),  # non_finite
@@ -95,17 +99,17 @@ def _script(dt: float) -> list[tuple[str, bytes]]:
     return script, vehicle
 
 
-def _fly(tmp_path, name: str, fast: bool, monkeypatch) -> dict:
+def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bgf", signed: bool = True) -> dict:
     """The controller process against the script, on the fast path or not; what came out of it."""
-    scenario = load_scenario("paper_bgf").updated({"controller.kernel": "fast", "run.duration": 0.3})
-    script, vehicle = _script(scenario.run.dt)
+    scenario = load_scenario(scenario).updated({"controller.kernel": "fast", "run.duration": 0.3})
+    script, vehicle = _script(scenario.run.dt, signed)
     monkeypatch.setattr(uuv.mavlink.lifetime, "HEARTBEAT_PERIOD", 1e9)  # one HEARTBEAT: the same sequence numbers
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(10)
     process = ControllerProcess(scenario, f"udpout:127.0.0.1:{sock.getsockname()[1]}", tmp_path / f"{name}.mcap",
                                 timing=ControllerTimeouts(connect_timeout=30, state_timeout=30, ack_timeout=30),
-                                signing=Signing(KEY))
+                                signing=Signing(KEY) if signed else None)
     answered = []
     if fast:  # count what the fast path answered itself
         call = FastAnswer.__call__
@@ -132,21 +136,25 @@ def _fly(tmp_path, name: str, fast: bool, monkeypatch) -> dict:
     address = until("HEARTBEAT")
     for kind, datagram in script:
         sock.sendto(datagram, address)
+        if kind == "attach":  # every state after it on the vehicle's own socket: the fast path's
+            deadline = time.monotonic() + 10
+            while not process.link.transport.isolated and time.monotonic() < deadline:
+                time.sleep(0.001)
         if kind == "state":
             time_usec = mavlink.MAVLink(None).decode(bytearray(datagram)).time_usec
             if until("HIL_ACTUATOR_CONTROLS", time_usec) is None:
                 break
-    sock.sendto(vehicle.frame(mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0,
-                                                                  wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT)),
-                 address)
-    sock.sendto(vehicle.frame(wire.heartbeat(vehicle=True, active=False)), address)
+    ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, wire.CONTROLLER_SYSTEM,
+                                             wire.CONTROLLER_COMPONENT)
+    # one datagram: both read at once, so the log's order does not depend on the scheduler
+    sock.sendto(vehicle.frame(ack) + vehicle.frame(wire.heartbeat(vehicle=True, active=False)), address)
     thread.join(60)
     process.log.close()
     process.link.close()
     sock.close()
     assert result["code"] == 0 and process.outcome == "complete"
     return {"process": process, "received": received, "log": _messages(process.log_path),
-            "answered": sum(a is not None for a in answered), "states": len(process.compute_s)}
+            "answered": sum(a is STATE for a in answered), "states": len(process.compute_s)}
 
 
 def _messages(path) -> list:
@@ -157,28 +165,32 @@ def _messages(path) -> list:
 
 def _unsigned_part(frame: bytes) -> bytes:
     """A signed frame up to its link id: what does not depend on the wall clock (each run's script is
-    signed anew)."""
-    return frame[:-12]
+    signed anew); an unsigned frame whole."""
+    return frame[:-12] if len(frame) > 12 and frame[0] == 0xFD and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else frame
 
 
-def test_the_fast_path_answers_counts_and_logs_as_the_general_path(tmp_path, monkeypatch):
-    fast, general = _fly(tmp_path, "fast", True, monkeypatch), _fly(tmp_path, "general", False, monkeypatch)
+@pytest.mark.parametrize("scenario, signed", [("paper_bgf", True), ("bluerov2_heavy", True), ("paper_bgf", False)])
+def test_the_fast_path_answers_counts_and_logs_as_the_general_path(tmp_path, monkeypatch, scenario, signed):
+    """A wrench, eight thruster commands; signed, and unsigned."""
+    fast = _fly(tmp_path, "fast", True, monkeypatch, scenario, signed)
+    general = _fly(tmp_path, "general", False, monkeypatch, scenario, signed)
     a, b = fast["process"], general["process"]
     assert fast["answered"] == fast["states"] - 2  # all but the re-sent state and the one on the bound
     assert fast["answered"] > 20 and general["answered"] == 0
     assert a.counters() == b.counters()
-    assert {"rejected_frame_unsigned", "rejected_frame_bad_signature", "rejected_frame_replayed",
-            "rejected_frame_bad_crc", "rejected_frame_truncated", "rejected_wrong_source", "rejected_bad_frame",
-            "rejected_non_finite", "rejected_out_of_range", "rejected_stale_time",
-            "rejected_future_time"} <= set(a.counters())
+    signature = {"rejected_frame_unsigned", "rejected_frame_bad_signature", "rejected_frame_replayed",
+                 "rejected_frame_bad_crc"}
+    assert {"rejected_frame_truncated", "rejected_wrong_source", "rejected_bad_frame", "rejected_non_finite",
+            "rejected_out_of_range", "rejected_stale_time", "rejected_future_time",
+            *(signature if signed else ())} <= set(a.counters())
     assert a.counters()["rejected_out_of_range"] == 2 and a.counters()["rejected_stale_time"] == 2
     assert (a.link.sent, a.link.received) == (b.link.sent, b.link.received)
     assert len(a.compute_s) == len(b.compute_s) and a.tracking.summary() == b.tracking.summary()
     assert [_unsigned_part(f) for f in fast["received"]] == [_unsigned_part(f) for f in general["received"]]
     assert len(fast["log"]) == len(general["log"])
-    for (topic, time, data), (topic_b, time_b, data_b) in zip(fast["log"], general["log"]):
-        assert (topic, time) == (topic_b, time_b)
-        if topic == "/mavlink/raw" and data[0] == 0xFD and data[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+    for i, ((topic, time, data), (topic_b, time_b, data_b)) in enumerate(zip(fast["log"], general["log"])):
+        assert (topic, time) == (topic_b, time_b), i
+        if topic == "/mavlink/raw":
             data, data_b = _unsigned_part(data), _unsigned_part(data_b)
         if topic == "/log":  # each run's vehicle has a port of its own
             data, data_b = (re.sub(rb"127\.0\.0\.1:\d+", b"PORT", d) for d in (data, data_b))
