@@ -152,12 +152,12 @@ def _compile():
         if not np.isnan(last) and not t > last:
             return NOT_MINE
         # the law
+        io[IO_TIME_USEC] = time_usec  # what the step was at, whatever it returns
         code = _fast_kernel.step(t, 0.0 if np.isnan(last) else t - last, fio[F_POS:F_POS + 3], fio[F_QUAT:F_QUAT + 4],
                     fio[F_NU:F_NU + 6], ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity, nav_P,
                     history, att_P, att_history, allocation, row)
         if code != ok:
             return KERNEL_FAILED if code == not_positive_definite else NOT_MINE
-        io[IO_TIME_USEC] = time_usec
         fio[F_LAST_TIME] = t
         io[IO_LAST_USEC] = time_usec
         if st[s_sigma] >= fio[F_DURATION_END] or t >= fio[F_TIME_LIMIT_END]:

@@ -9,6 +9,7 @@ import threading
 import time
 
 import numpy as np
+import orjson
 import pytest
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -19,6 +20,7 @@ pytest.importorskip("numba")
 
 from controller.fast_answer import STATE, FastAnswer
 from controller.process import ControllerProcess, ControllerTimeouts
+from cosim import wait_for
 from uuv.mavlink import wire
 from uuv.mavlink.signing import Signing, wall_timestamp
 from uuv.runlog.writer import RunLog
@@ -99,16 +101,22 @@ def _script(dt: float, signed: bool) -> list[tuple[str, bytes]]:
     return script, vehicle
 
 
-def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bgf", signed: bool = True) -> dict:
-    """The controller process against the script, on the fast path or not; what came out of it."""
+def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bgf", signed: bool = True,
+         poison_after: int | None = None) -> dict:
+    """The controller process against the script, on the fast path or not; what came out of it.
+    `poison_after`: the BGF gain P^-1 made negative definite after that many answers, the states
+    then sent without waiting, until the process stops on the vehicle's silence."""
     scenario = load_scenario(scenario).updated({"controller.kernel": "fast", "run.duration": 0.3})
     script, vehicle = _script(scenario.run.dt, signed)
+    if poison_after is not None:
+        script = [entry for entry in script if entry[0] != "bad"][:poison_after + 6]
     monkeypatch.setattr(uuv.mavlink.lifetime, "HEARTBEAT_PERIOD", 1e9)  # one HEARTBEAT: the same sequence numbers
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(10)
     process = ControllerProcess(scenario, f"udpout:127.0.0.1:{sock.getsockname()[1]}", tmp_path / f"{name}.mcap",
-                                timing=ControllerTimeouts(connect_timeout=30, state_timeout=30, ack_timeout=30),
+                                timing=ControllerTimeouts(connect_timeout=30, state_timeout=30 if poison_after is None else 1.0,
+                                                          ack_timeout=30),
                                 signing=Signing(KEY) if signed else None)
     answered = []
     if fast:  # count what the fast path answered itself
@@ -134,7 +142,15 @@ def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bg
                 return None
 
     address = until("HEARTBEAT")
-    for kind, datagram in script:
+    for i, (kind, datagram) in enumerate(script):
+        if poison_after is not None and i == poison_after + 1:  # the process waits for the next state
+            process.controller._fast.P_inverse[:] = -np.eye(len(process.controller._fast.P_inverse))
+        if poison_after is not None and i > poison_after:  # one at a time: the logs' order is the handling's
+            handled = process.rejected["handler_error"] + len(process.compute_s)
+            sock.sendto(datagram, address)
+            wait_for(lambda: process.rejected["handler_error"] + len(process.compute_s) > handled,
+                                          "the state handled", timeout=10, every=0.001)
+            continue
         sock.sendto(datagram, address)
         if kind == "attach":  # every state after it on the vehicle's own socket: the fast path's
             deadline = time.monotonic() + 10
@@ -144,6 +160,12 @@ def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bg
             time_usec = mavlink.MAVLink(None).decode(bytearray(datagram)).time_usec
             if until("HIL_ACTUATOR_CONTROLS", time_usec) is None:
                 break
+    if poison_after is not None:
+        thread.join(60)
+        process.log.close()
+        process.link.close()
+        sock.close()
+        return {"process": process, "log": _messages(process.log_path), "answered": sum(a is STATE for a in answered)}
     ack = mavlink.MAVLink_command_ack_message(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, wire.CONTROLLER_SYSTEM,
                                              wire.CONTROLLER_COMPONENT)
     # one datagram: both read at once, so the log's order does not depend on the scheduler
@@ -212,3 +234,18 @@ def test_the_fast_paths_command_is_pymavlinks_frame_signed(tmp_path, monkeypatch
         again = mavlink.MAVLink_hil_actuator_controls_message(msg.time_usec, msg.controls, msg.mode, msg.flags)
         assert again.pack(mav) == frame
     assert np.isfinite([mavlink.MAVLink(None).decode(bytearray(f)).controls[0] for f in commands]).all()
+
+
+def test_a_gain_that_fails_in_the_fast_path_is_handled_as_on_the_general_path(tmp_path, monkeypatch):
+    """The kernel's gain check failing inside the compiled call (the step taken, P^-1 not positive
+    definite): the same `handler_error` counts, the same error in the log, the same neutral end."""
+    fast = _fly(tmp_path, "fast", True, monkeypatch, poison_after=3)
+    general = _fly(tmp_path, "general", False, monkeypatch, poison_after=3)
+    a, b = fast["process"], general["process"]
+    assert fast["answered"] == 3 and a.counters() == b.counters() and a.counters()["rejected_handler_error"] == 4
+    assert (a.link.sent, a.link.received, a.outcome) == (b.link.sent, b.link.received, "vehicle silent")
+    errors = [[(time, orjson.loads(data)["message"].strip().splitlines()[-1]) for topic, time, data in run["log"]
+               if topic == "/log" and b"error handling ODOMETRY" in data] for run in (fast, general)]
+    assert len(errors[0]) == 4  # the five sent after it but the re-sent one (answered again)
+    assert errors[0] == errors[1]  # at the same times, the same error (the traceback's last line)
+    assert all("P^-1 is no longer positive definite" in e for _, e in errors[0])
