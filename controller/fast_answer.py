@@ -301,10 +301,7 @@ class FastAnswer:
         if code == KERNEL_FAILED:
             return Answered(lambda: self._failed(t_usec))
         process._last_usec = t_usec
-        controller = self.controller
-        controller._time, controller._state = t_usec * 1e-6, None
-        if controller.allocator is not None:
-            controller.thrusters = self.law.allocated()
+        self.controller.fast_stepped(t_usec * 1e-6)
         if code == FINISHED:
             return Answered(process._flown)
         frame = bytes(self.view[KEY_LEN:KEY_LEN + n])

@@ -237,10 +237,15 @@ class Controller:
         code = self._fast.step(t, 0.0 if last is None else t - last, pos, quat, nu)
         if code:
             raise self.fast_failure(t, pos, quat, nu, code)
+        self.fast_stepped(t)
+        return self._fast.output()
+
+    def fast_stepped(self, t: float) -> None:
+        """After the fast kernel stepped at time t (here, or in the controller process's compiled
+        answer, `fast_answer.py`): the controller's own record of it."""
         self._time, self._state = t, None
         if self.allocator is not None:
             self.thrusters = self._fast.allocated()
-        return self._fast.output()
 
     def fast_failure(self, t, pos, quat, nu, code: int) -> Exception:
         """The error of a fast step that returned `code`: the reference's message for a fault of the
