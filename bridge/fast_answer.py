@@ -20,7 +20,7 @@ that order, at the general path's simulation times), `/plant/wrench`, `/plant/st
 heartbeat -- is done after the `sendto`, before the link reads another datagram. The one thing that
 changes is when a datagram that came right behind the command is read: after the answer, so the
 controller's 10-Hz reference report, which follows its command, is logged at the next step's time
-(the general path logged it at either, as its read happened to catch it; `tests/test_fast_answer.py`).
+(the general path logged it at either, as its read happened to catch it; `tests/test_bridge_fast_answer.py`).
 """
 
 import hashlib
@@ -34,6 +34,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from fmu_src.variables import OUT_NU, OUT_POS, OUT_QUAT
 from uuv.mavlink import lean, wire
 
+from .vehicle import ANSWERED
+
 COMMAND = mavlink.MAVLink_hil_actuator_controls_message
 ODOMETRY = mavlink.MAVLink_odometry_message
 COMMAND_PAYLOAD = 81  # time_usec, flags, controls[16], mode: an armed command (mode != 0) is never trimmed
@@ -46,7 +48,7 @@ assert OUT_POS.stop == OUT_QUAT.start and OUT_QUAT.stop == OUT_NU.start, "pos, q
 
 
 class FastAnswer:
-    """The fast path of one `SimVehicle`'s lockstep loop, installed as its link's `on_peer_datagram`."""
+    """The fast path of one `SimVehicle`'s lockstep loop: `answer` is its link's `receive(..., answer)`."""
 
     def __init__(self, vehicle, last_step: int):
         self.vehicle, self.link, self.last_step = vehicle, vehicle.link, last_step
@@ -62,21 +64,21 @@ class FastAnswer:
         self.limit = 1.0 + wire.CONTROL_SLACK
         self.state = StateFrame(self.mav, self.signing)
 
-    def answer(self, data: bytes) -> bool:
-        """Answer `data` if it is the common case (True), else leave it to the general path (False)."""
+    def answer(self, data: bytes):
+        """Answer `data` if it is the common case (ANSWERED), else leave it to the general path (None)."""
         v = self.vehicle
         if (v._waiting is None or v._answered or len(data) != self.command_length or data[:4] != self.command_head
                 or data[7:10] != self.command_id or (data[5], data[6]) != v.peer or v.k >= self.last_step
                 or not data[_MODE_AT] & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
-            return False
+            return None
         time_usec, *controls = _COMMAND.unpack_from(data, 10)
         if (time_usec != v.t_usec or not math.isfinite(sum(controls)) or max(map(abs, controls)) > self.limit
                 or data[_MODE_AT + 1] | data[_MODE_AT + 2] << 8 != mcrf4xx(self.command_extra,
                                                                           mcrf4xx(data[1:_MODE_AT + 1], 0xFFFF))
                 or not self.link.from_peer(self.transport.last_sender)):
-            return False
+            return None
         if self.signing is not None and self.signing.check(data) is not None:
-            return False  # refused: the general path refuses it again (a refusal changes nothing) and counts it
+            return None  # refused: the general path refuses it again (a refusal changes nothing) and counts it
         received, k = time.monotonic(), v.k
         try:
             requested = [c * s for c, s in zip(controls, self.full_scale)]
@@ -87,19 +89,15 @@ class FastAnswer:
             v._state_sent = time.monotonic()
         finally:  # what the general path had done on reading it, also if the plant failed
             self.link.last_receive_wall = received
-            self.link.count(COMMAND.msgname, v.peer, data[4])
+            self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data)
             sent, retries = v._waiting
             v._last_command_wall = received
             v._accepted(time_usec, received, sent, retries)
-            if self.link.on_frame:
-                self.link.on_frame("in", data, None)
         v._answered = True
         v._stepped(requested)  # the step is k + 1's from here on: the state's log entries are stamped with it
-        self.link.sent[ODOMETRY.msgname] += 1
-        if self.link.on_frame:
-            self.link.on_frame("out", self.state.frame, None)
+        self.link.count_out(ODOMETRY.msgname, self.state.frame)
         v._log_state()
-        return True
+        return ANSWERED
 
 
 

@@ -140,6 +140,7 @@ class SimVehicle(LinkedProcess):
         self._waiting = None  # lockstep, while waiting for this step's command: (state sent, re-sends so far)
         self._answered = False  # the fast answer took this step's command; the next state is out
         self._state_sent = None  # when the fast answer sent it (wall, monotonic)
+        self._fast = None  # the fast answer (`fast_answer.FastAnswer.answer`), where the run is its common case
 
     # -- time ----------------------------------------------------------------------------------------
     @property
@@ -193,7 +194,7 @@ class SimVehicle(LinkedProcess):
         if (self.fast_answer and not self.realtime and not self.thrusters and self.sensors.perfect
                 and self.link.lean and getattr(self.link.transport, "isolated", False)):
             from .fast_answer import FastAnswer
-            self.link.on_peer_datagram = FastAnswer(self, limit_steps).answer
+            self._fast = FastAnswer(self, limit_steps).answer
 
     def _step(self, command: np.ndarray) -> None:
         """One FMU step under `command`: the wrench, or in thruster mode the eight commands."""
@@ -373,7 +374,9 @@ class SimVehicle(LinkedProcess):
     def _messages(self, timeout: float):
         """Received messages one by one; those after the one the caller stops at stay for its next call."""
         if not self._inbox:
-            self._inbox.extend(self.link.receive(timeout))
+            self._inbox.extend(self.link.receive(timeout, self._fast))
+            if self._inbox and self._inbox[0] is ANSWERED:  # (only ever the first: `Link.receive`)
+                self._inbox.popleft()
         while self._inbox and not self._answered:  # answered: what came after it is the next step's
             yield self._inbox.popleft()
 

@@ -428,7 +428,6 @@ class Link:
             signing.sign_outgoing(self.mav)
         self.splitter = FrameSplitter(self.transport.stream, signing, lean)
         self.on_frame = on_frame
-        self.on_peer_datagram: Callable[[bytes], bool] | None = None  # the owner's fast path: True if it took it
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
@@ -452,19 +451,33 @@ class Link:
         else:
             self.mav.send(message)
             frame, logged = bytes(message.get_msgbuf()), message
-        self.sent[message.get_type()] += 1
-        if self.on_frame:
-            self.on_frame("out", frame, logged)
+        self.count_out(message.get_type(), frame, logged)
         return frame
 
-    def receive(self, timeout: float = 0.0) -> list:
+    def count_out(self, kind: str, frame: bytes, message=None) -> None:
+        """A frame of type `kind` sent: counted, and handed to `on_frame` (`message` None: the log
+        decodes its copy off the loop). `send`'s, and the controller's fast path's after its `sendto`."""
+        self.sent[kind] += 1
+        if self.on_frame:
+            self.on_frame("out", frame, message)
+
+    def receive(self, timeout: float = 0.0, answer: Callable[[bytes], object] | None = None) -> list:
+        """The messages waiting (after up to `timeout` s). `answer`: a process's fast path
+        (`controller/fast_answer.py`, `bridge/fast_answer.py`), tried on each datagram of the latched
+        peer's own queue until one takes the general path (nothing read before a datagram may wait
+        unhandled behind its answer); what it returns (not None: it has handled the datagram,
+        counting and logging included) is put in the list in the message's place, None sends the
+        datagram on the general path."""
         quiet = self._wait(timeout) if timeout > 0 else False
-        messages, transport = [], self.transport
+        messages, transport, general = [], self.transport, False
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
                 break
-            if messages or self.on_peer_datagram is None or not self.on_peer_datagram(data):
+            if answer is None or general or (handled := answer(data)) is None:
                 self._take(data, messages)
+                general = True  # what follows waits its turn: the fast path would answer it first
+            else:
+                messages.append(handled)
             if not transport.peer_waiting():
                 break  # its queue is empty: no read that can only fail with EAGAIN (~3 us a receive)
         if quiet:
@@ -564,18 +577,15 @@ class Link:
         self.transport.reply_to(address)
 
     def _count(self, message, stranger: bool = False) -> None:
-        self.count(message.get_type(), (message.get_srcSystem(), message.get_srcComponent()), message.get_seq(),
-                   stranger)
-        if self.on_frame:
-            if stranger:
-                if self._strangers_logged >= STRANGER_LOG_LIMIT:
-                    self.unlogged += 1
-                    return
-                self._strangers_logged += 1
-            self.on_frame("in", bytes(message.get_msgbuf()), message)
+        self.count_in(message.get_type(), (message.get_srcSystem(), message.get_srcComponent()), message.get_seq(),
+                      stranger, message=message)
 
-    def count(self, kind: str, source: tuple[int, int], seq: int, stranger: bool = False) -> None:
-        """A valid frame received: its type counted, and a peer's sequence number checked for gaps."""
+    def count_in(self, kind: str, source: tuple, seq: int, stranger: bool = False, frame: bytes | None = None,
+                 message=None) -> None:
+        """A frame of type `kind` received and passed: counted, its sequence number followed (the
+        peer's), and handed to `on_frame` (`frame` None: `message`'s bytes; `message` None: the log
+        decodes its copy off the loop, as for a frame sent). The general path's, and the controller's
+        fast path's after its `sendto`."""
         self.received[kind] += 1
         if not stranger:
             last = self._last_seq.get(source)
@@ -583,6 +593,13 @@ class Link:
             if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
                 self.sequence_gaps += ahead - 1 if ahead else 0
                 self._last_seq[source] = seq
+        if self.on_frame:
+            if stranger:
+                if self._strangers_logged >= STRANGER_LOG_LIMIT:
+                    self.unlogged += 1
+                    return
+                self._strangers_logged += 1
+            self.on_frame("in", bytes(message.get_msgbuf()) if frame is None else frame, message)
 
     def close(self) -> None:
         self.transport.close()

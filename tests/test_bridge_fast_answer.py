@@ -114,8 +114,8 @@ def _vehicle(signing, frames: list):
         signing.sign_outgoing(mav)
     transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5), write=frames.append)
     link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
-                           count=lambda *a: frames.append(("count", *a)), on_frame=None, sent={"ODOMETRY": 0},
-                           last_receive_wall=None)
+                           count_in=lambda *a, **k: frames.append(("count", *a)),
+                           count_out=lambda kind, frame: frames.append(("count_out", kind)), last_receive_wall=None)
     outputs = np.zeros(36)
     outputs[3] = 1.0
     v = SimpleNamespace(link=link, signing=signing, peer=(wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT),
@@ -134,7 +134,7 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
     """Every datagram that is not a whole armed command of the peer for the awaited step, with a good
     CRC and (signed) a good signature, is declined before anything changes -- the signing streams
     included -- so the general path sees it as it always did; the common case is answered."""
-    from bridge.fast_answer import FastAnswer
+    from bridge.fast_answer import ANSWERED, FastAnswer
     from uuv.mavlink import lean, wire
     from uuv.mavlink.signing import Signing
 
@@ -167,16 +167,16 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
     vehicle = _vehicle(signing, frames)
     answer = FastAnswer(vehicle, last_step=100).answer
     for what, data in declined.items():
-        assert answer(data) is False, what
+        assert answer(data) is None, what
         assert frames == [] and (signing is None or signing.streams == {}), what
     vehicle.link.transport.last_sender = ("127.0.0.1", 6)
-    assert answer(good) is False and frames == []  # from another address
+    assert answer(good) is None and frames == []  # from another address
     vehicle.link.transport.last_sender = ("127.0.0.1", 5)
     vehicle._waiting = None
-    assert answer(good) is False and frames == []  # not waiting for a command
+    assert answer(good) is None and frames == []  # not waiting for a command
     vehicle._waiting = (0.0, 0)
-    assert answer(good) is True
+    assert answer(good) is ANSWERED
     kinds = [f[0] if isinstance(f, tuple) else "sent" for f in frames]
-    assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "logged"]
+    assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "count_out", "logged"]
     assert frames[0][1] == [float(np.float32(w / 100.0)) * 100.0 for w in (10.0, -20.0, 30.0, 0.0, 5.0, -1.0)]
-    assert answer(good) is False  # answered: what follows is the next step's, for the general path
+    assert answer(good) is None  # answered: what follows is the next step's, for the general path
