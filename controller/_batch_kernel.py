@@ -78,82 +78,93 @@ def _measure(k, r, ring, head, sigma, period, latency, walk, bias, draws, cursor
 @jit
 def fly_chunk(steps, k0, set_real, do_step, get_real, fmu, vr_taus, vr_current, vr_out, taus, currents, outputs,
               fmu_time, dt, duration, time_limit, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity,
-              Y_velocity, nav_P, history, att_P, att_history, allocation, row, status, code, refused, done, rows, truth,
-              allocated, varying, mean, phi, drive, current, current_draws,
+              Y_velocity, nav_P, history, att_P, att_history, allocation, row, work, status, code, refused, done, rows,
+              truth, allocated, varying, mean, phi, drive, current, current_draws,
               perfect, ring, sigma, period, latency, walk, bias, sensor_draws, cursor, held):
-    """Steps k0 .. k0 + steps - 1 of every run whose status is RUNNING; rows[r, i] and truth[r, i]
-    are step k0 + i (allocated[r, i]: its allocation table, thruster mode), done[r] how many it flew in this chunk. A run stops FINISHED (its last row
+    """Steps k = k0 .. k0 + steps - 1 of every run whose status is RUNNING; rows[r][k] and truth[r][k]
+    are step k (allocated[r][k]: its allocation table, thruster mode), done[r] how many it flew in this chunk. A run stops FINISHED (its last row
     recorded, not applied), CONTROL_FAILED (code[r]: the kernel's) or PLANT_FAILED (code[r]: which
-    call, times 8, plus its status; refused[r]: the measurement the kernel refused)."""
-    pos, quat, nu = np.empty(3), np.empty(4), np.empty(6)
+    call, times 8, plus its status; refused[r]: the measurement the kernel refused).
+
+    Run by run, each its whole chunk (the runs share nothing, so the order changes no bit): a run's
+    arrays are taken out of the typed lists once a chunk, not once a step (21 list look-ups and their
+    reference counts a step were ~1 us of a run-step), and its state stays in the cache."""
     for r in range(status.shape[0]):
         done[r] = 0
+        if status[r] == RUNNING:
+            _fly_run(r, steps, k0, set_real, do_step, get_real, fmu[r], vr_taus[r], vr_current, vr_out, taus[r],
+                     currents[r], outputs[r], fmu_time, dt[r], duration[r], time_limit[r], ci[r], cf[r], st[r], a_hat[r],
+                     a0[r], lower[r], upper[r], P_inverse[r], W_velocity[r], Y_velocity[r], nav_P[r], history[r],
+                     att_P[r], att_history[r], allocation[r], row[r], work[r], status, code, refused, done, rows[r],
+                     truth[r], allocated[r], varying[r], mean, phi[r], drive, current, current_draws, perfect[r], ring, sigma, period,
+                     latency, walk, bias, sensor_draws, cursor, held)
+
+
+@jit
+def _fly_run(r, steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current, vr_out, tau, current_in, out, fmu_time,
+             dt, duration, time_limit, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity, nav_P,
+             history, att_P, att_history, allocation, row, work, status, code, refused, done, rows, truth, allocated,
+             varying, mean, phi, drive, current, current_draws, perfect, ring, sigma, period, latency, walk, bias,
+             sensor_draws, cursor, held):
+    """fly_chunk for run r: until its chunk ends or it stops."""
+    pos, quat, nu = np.empty(3), np.empty(4), np.empty(6)
+    thrusters, slack = ci[I_ALLOCATE], 1e-9 * dt
+    size = ring.shape[1]
     for i in range(steps):
         k = k0 + i
-        for r in range(status.shape[0]):
-            if status[r] != RUNNING:
-                continue
-            out = outputs[r]
-            slot = k % ring.shape[1]
-            for j in range(13):
-                truth[r, i, j] = out[j]
-                ring[r, slot, j] = out[j]
+        slot = k % size
+        for j in range(13):
+            truth[k, j] = out[j]
+            ring[r, slot, j] = out[j]
+        for j in range(3):
+            truth[k, 13 + j] = current[r, j]
+        if perfect:
+            measured = out
+        else:
+            _measure(k, r, ring, slot, sigma, period, latency, walk, bias, sensor_draws, cursor, held)
+            measured = held[r]
+        pos[:] = measured[0:3]
+        quat[:] = measured[3:7]
+        nu[:] = measured[7:13]
+        t = k * dt
+        h = 0.0 if k == 0 else t - (k - 1) * dt
+        result = step(t, h, pos, quat, nu, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity,
+                      nav_P, history, att_P, att_history, allocation, row, work)
+        if result != OK:
+            status[r], code[r] = CONTROL_FAILED, result
+            refused[r, :] = measured[0:13]  # for the error message
+            return
+        rows[k] = row
+        if thrusters:
+            allocated[k] = allocation
+        done[r] = i + 1
+        if row[O_SIGMA] >= duration - slack or t >= time_limit - slack:
+            status[r] = FINISHED
+            return
+        if thrusters:  # Plant.set_thrust_commands: clamped to -1..1
+            for j in range(tau.shape[0]):
+                tau[j] = min(max(allocation[j, A_COMMAND], -1.0), 1.0)
+        else:
+            tau[:] = row[O_TAU_APP:O_TAU_APP + 6]
+        s = set_real(fmu, vr_tau.ctypes.data, tau.shape[0], tau.ctypes.data)
+        if s > FMI_WARNING:
+            status[r], code[r] = PLANT_FAILED, 8 * SET_WRENCH + s
+            return
+        if varying:
+            current_in[:] = current[r]
+            s = set_real(fmu, vr_current.ctypes.data, 3, current_in.ctypes.data)
+            if s > FMI_WARNING:
+                status[r], code[r] = PLANT_FAILED, 8 * SET_CURRENT + s
+                return
+        s = do_step(fmu, fmu_time[r], dt, 1)
+        if s > FMI_WARNING:
+            status[r], code[r] = PLANT_FAILED, 8 * DO_STEP + s
+            return
+        fmu_time[r] += dt
+        s = get_real(fmu, vr_out.ctypes.data, vr_out.shape[0], out.ctypes.data)
+        if s > FMI_WARNING:
+            status[r], code[r] = PLANT_FAILED, 8 * GET_OUTPUTS + s
+            return
+        if varying:  # OceanCurrent.advance
             for j in range(3):
-                truth[r, i, 13 + j] = current[r, j]
-            if perfect[r]:
-                measured = out
-            else:
-                _measure(k, r, ring, slot, sigma, period, latency, walk, bias, sensor_draws, cursor, held)
-                measured = held[r]
-            pos[:] = measured[0:3]
-            quat[:] = measured[3:7]
-            nu[:] = measured[7:13]
-            t = k * dt[r]
-            h = 0.0 if k == 0 else t - (k - 1) * dt[r]
-            result = step(t, h, pos, quat, nu, ci[r], cf[r], st[r], a_hat[r], a0[r], lower[r], upper[r],
-                          P_inverse[r], W_velocity[r], Y_velocity[r], nav_P[r], history[r], att_P[r],
-                          att_history[r], allocation[r], row[r])
-            if result != OK:
-                status[r], code[r] = CONTROL_FAILED, result
-                refused[r, :] = measured[0:13]  # for the error message
-                continue
-            n = row[r].shape[0]
-            rows[r, i, :n] = row[r]
-            thrusters = ci[r][I_ALLOCATE]
-            if thrusters:
-                table = allocation[r]
-                allocated[r, i, :table.shape[0], :] = table
-            done[r] = i + 1
-            slack = 1e-9 * dt[r]
-            if row[r][O_SIGMA] >= duration[r] - slack or t >= time_limit[r] - slack:
-                status[r] = FINISHED
-                continue
-            tau = taus[r]
-            if thrusters:  # Plant.set_thrust_commands: clamped to -1..1
-                for j in range(tau.shape[0]):
-                    tau[j] = min(max(allocation[r][j, A_COMMAND], -1.0), 1.0)
-            else:
-                tau[:] = row[r][O_TAU_APP:O_TAU_APP + 6]
-            s = set_real(fmu[r], vr_taus[r].ctypes.data, tau.shape[0], tau.ctypes.data)
-            if s > FMI_WARNING:
-                status[r], code[r] = PLANT_FAILED, 8 * SET_WRENCH + s
-                continue
-            if varying[r]:
-                currents[r][:] = current[r]
-                s = set_real(fmu[r], vr_current.ctypes.data, 3, currents[r].ctypes.data)
-                if s > FMI_WARNING:
-                    status[r], code[r] = PLANT_FAILED, 8 * SET_CURRENT + s
-                    continue
-            s = do_step(fmu[r], fmu_time[r], dt[r], 1)
-            if s > FMI_WARNING:
-                status[r], code[r] = PLANT_FAILED, 8 * DO_STEP + s
-                continue
-            fmu_time[r] += dt[r]
-            s = get_real(fmu[r], vr_out.ctypes.data, vr_out.shape[0], out.ctypes.data)
-            if s > FMI_WARNING:
-                status[r], code[r] = PLANT_FAILED, 8 * GET_OUTPUTS + s
-                continue
-            if varying[r]:  # OceanCurrent.advance
-                for j in range(3):
-                    current[r, j] = mean[r, j] + phi[r] * (current[r, j] - mean[r, j]) \
-                        + drive[r, j] * current_draws[r, i, j]
+                current[r, j] = mean[r, j] + phi * (current[r, j] - mean[r, j]) + drive[r, j] * current_draws[r, i, j]

@@ -122,6 +122,7 @@ from .fast import (
     S_UNCHECKED,
     S_Y,
     _numba,
+    work_length,
 )
 
 numba = _numba()
@@ -132,27 +133,21 @@ jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 @jit
 def rquat(q0, q1, q2, q3, R):
-    """Rquat: R = I + 2 (eta S(eps) + S(eps)^2), into R."""
-    S = np.empty((3, 3))
-    S[0, 0], S[0, 1], S[0, 2] = 0.0, -q3, q2
-    S[1, 0], S[1, 1], S[1, 2] = q3, 0.0, -q1
-    S[2, 0], S[2, 1], S[2, 2] = -q2, q1, 0.0
+    """Rquat: R = I + 2 (eta S(eps) + S(eps)^2), into R. S a tuple: no array allocated (~40 ns each)."""
+    S = ((0.0, -q3, q2), (q3, 0.0, -q1), (-q2, q1, 0.0))
     for i in range(3):
         for j in range(3):
-            SS = S[i, 0] * S[0, j] + S[i, 1] * S[1, j] + S[i, 2] * S[2, j]
-            R[i, j] = (1.0 if i == j else 0.0) + 2.0 * (q0 * S[i, j] + SS)
+            SS = S[i][0] * S[0][j] + S[i][1] * S[1][j] + S[i][2] * S[2][j]
+            R[i, j] = (1.0 if i == j else 0.0) + 2.0 * (q0 * S[i][j] + SS)
 
 
 @jit
 def tquat_t_times(q0, q1, q2, q3, x, out):
     """out (3) = 4 T(q)^T x (x: 4), T = 1/2 [-eps^T ; eta I + S(eps)] (Tquat)."""
-    T = np.empty((4, 3))
-    T[0, 0], T[0, 1], T[0, 2] = 0.5 * -q1, 0.5 * -q2, 0.5 * -q3
-    T[1, 0], T[1, 1], T[1, 2] = 0.5 * q0, 0.5 * -q3, 0.5 * q2
-    T[2, 0], T[2, 1], T[2, 2] = 0.5 * q3, 0.5 * q0, 0.5 * -q1
-    T[3, 0], T[3, 1], T[3, 2] = 0.5 * -q2, 0.5 * q1, 0.5 * q0
+    T = ((0.5 * -q1, 0.5 * -q2, 0.5 * -q3), (0.5 * q0, 0.5 * -q3, 0.5 * q2),  # a tuple: no allocation
+         (0.5 * q3, 0.5 * q0, 0.5 * -q1), (0.5 * -q2, 0.5 * q1, 0.5 * q0))
     for j in range(3):
-        out[j] = 4.0 * T[0, j] * x[0] + 4.0 * T[1, j] * x[1] + 4.0 * T[2, j] * x[2] + 4.0 * T[3, j] * x[3]
+        out[j] = 4.0 * T[0][j] * x[0] + 4.0 * T[1][j] * x[1] + 4.0 * T[2][j] * x[2] + 4.0 * T[3][j] * x[3]
 
 
 @jit
@@ -215,13 +210,12 @@ def cholesky_solve(L, b, x, n):
 
 
 @jit
-def frobenius_of_inverse(L, n):
+def frobenius_of_inverse(L, n, M, acc):
     """||A^-1||_F from A's Cholesky factor: A^-1 = L^-T L^-1, so (A^-1)_ij = sum_k>=max(i,j) M_ki M_kj, M = L^-1.
     Every entry is summed over k in ascending order, as one loop per entry would, but the entries of a
     row are carried side by side (the innermost loop runs over independent sums, so it vectorises):
-    the same bits as one sum at a time, 1.3x faster at n = 18 (1.96 -> 1.54 us), 1.5x at n = 23."""
-    M = np.zeros((n, n))
-    acc = np.empty(n)
+    the same bits as one sum at a time, 1.3x faster at n = 18 (1.96 -> 1.54 us), 1.5x at n = 23.
+    M (n x n) and acc (n): the caller's buffers (only M's lower triangle is written and read)."""
     for i in range(n):  # row i of L^-1 by forward substitution: M_ij = -sum_{k=j}^{i-1} L_ik M_kj / L_ii
         for j in range(i):
             acc[j] = 0.0
@@ -251,10 +245,16 @@ def measure_gain(cf, st, P_inverse) -> int:
     """BGF._measure_gain: ||P||_F and lambda, and the proof that P is positive definite -- by a Cholesky
     factor of P^-1, not its eigenvalues."""
     n = P_inverse.shape[0]
-    L = np.empty((n, n))
+    return measure_gain_into(cf, st, P_inverse, np.empty((n, n)), np.empty((n, n)), np.empty(n))
+
+
+@jit
+def measure_gain_into(cf, st, P_inverse, L, M, acc) -> int:
+    """measure_gain in the caller's buffers (L, M: n x n; acc: n), as the step calls it."""
+    n = P_inverse.shape[0]
     if not cholesky(P_inverse, L, n):
         return NOT_POSITIVE_DEFINITE
-    norm = frobenius_of_inverse(L, n)
+    norm = frobenius_of_inverse(L, n, M, acc)
     st[S_GAIN] = norm
     st[S_FORGET] = max(0.0, cf[F_LAMBDA0] * (1.0 - norm / cf[F_K0]))
     return OK
@@ -702,14 +702,28 @@ def allocate(cf, table, tau, wrench) -> float:
 
 _V, _M = "float64[::1]", "float64[:, ::1]"
 STEP_SIGNATURE = (f"int64(float64, float64, {_V}, {_V}, {_V}, int64[::1], {_V}, {_V}, {_V}, {_V}, {_V}, {_V}, "
-                  f"{_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_V})")
+                  f"{_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_M}, {_V}, {_V})")
+_work_length = jit(work_length)
+
+
+@jit
+def _vector(work, at, size):
+    """The next `size` values of the step's workspace, and where the one after starts."""
+    return work[at:at + size], at + size
+
+
+@jit
+def _matrix(work, at, rows, cols):
+    """The next rows x cols values of the workspace as a C-ordered matrix, and where the one after starts."""
+    return work[at:at + rows * cols].reshape((rows, cols)), at + rows * cols
 
 
 @numba.njit(STEP_SIGNATURE, cache=True, error_model="numpy", nogil=True)  # the one signature: compiled (or
 def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity_prev,
-         nav_P, history, att_P, att_history, allocation, row):
+         nav_P, history, att_P, att_history, allocation, row, work):
     """Controller.update (node.py) from _checked on, into row; OK or an error code (the state then
-    unchanged but for a failed gain check)."""
+    unchanged but for a failed gain check). work: scratch of `fast.work_length(n)` values, where the
+    step's temporaries live (no arrays allocated a step: ~40 ns each, ~40 of them were ~1.7 us)."""
     # _checked: sizes, finite, a direction, normalised
     if pos_in.shape[0] != 3 or quat_in.shape[0] != 4 or nu_in.shape[0] != 6:
         return BAD_SHAPE
@@ -726,10 +740,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
                      + quat_in[3] * quat_in[3])
     if not norm > 1e-6:
         return NO_DIRECTION
-    quat = np.empty(4)
+    n = ci[I_N]
+    if work.shape[0] < _work_length(n):
+        return BAD_SHAPE
+    quat, at = _vector(work, 0, 4)
     for i in range(4):
         quat[i] = quat_in[i] / norm
-    n = ci[I_N]
     # 1. the scaler (scaling.TrajectoryScaler.advance / Unscaled.advance)
     if h > 0.0:
         if ci[I_SCALED]:
@@ -744,11 +760,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
         else:
             st[S_SIGMA] += h
     sigma, sigma_dot, sigma_ddot = st[S_SIGMA], st[S_SIGMA_DOT], st[S_SIGMA_DDOT]
-    pos = np.empty(3)
-    nu = np.empty(6)
+    pos, at = _vector(work, at, 3)
+    nu, at = _vector(work, at, 6)
     nu_m = nu_in
     if ci[I_ATT]:  # the fused attitude and the bias-corrected rates
-        nu_m = nu_in.copy()
+        nu_m, at = _vector(work, at, 6)
+        nu_m[:] = nu_in
         attitude_filter(ci, cf, st, att_P, att_history, h, quat, nu_m[3:], quat_in)
     if ci[I_NAV]:
         navigation(ci, cf, st, nav_P, history, h, pos_in, quat, nu_m, pos, nu, quat_in)
@@ -756,9 +773,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
         pos[:] = pos_in
         nu[:] = nu_m
     # 2. the reference, time-scaled, its sign (tracking.ReferenceSign)
-    xi_d, xi1, xi2 = np.empty(7), np.empty(7), np.empty(7)
+    xi_d, at = _vector(work, at, 7)
+    xi1, at = _vector(work, at, 7)
+    xi2, at = _vector(work, at, 7)
     sample(ci, cf, sigma, xi_d, xi1, xi2)
-    xi_d_dot, xi_d_ddot = np.empty(7), np.empty(7)
+    xi_d_dot, at = _vector(work, at, 7)
+    xi_d_ddot, at = _vector(work, at, 7)
     for i in range(7):
         xi_d_dot[i] = xi1[i] * sigma_dot
         xi_d_ddot[i] = xi2[i] * sigma_dot**2 + xi1[i] * sigma_ddot
@@ -772,36 +792,38 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             xi_d[i], xi_d_dot[i], xi_d_ddot[i] = -xi_d[i], -xi_d_dot[i], -xi_d_ddot[i]
     # tracking.track
     Lam = cf[F_LAMBDA:F_LAMBDA + 7]
-    R = np.empty((3, 3))
+    R, at = _matrix(work, at, 3, 3)
     rquat(quat[0], quat[1], quat[2], quat[3], R)
-    xi_error, command = np.empty(7), np.empty(7)
+    xi_error, at = _vector(work, at, 7)
+    command, at = _vector(work, at, 7)
     for i in range(3):
         xi_error[i] = pos[i] - xi_d[i]
     for i in range(4):
         xi_error[3 + i] = quat[i] - xi_d[3 + i]
     for i in range(7):
         command[i] = xi_d_dot[i] - Lam[i] * xi_error[i]
-    nu_r = np.empty(6)
+    nu_r, at = _vector(work, at, 6)
     for i in range(3):
         nu_r[i] = R[0, i] * command[0] + R[1, i] * command[1] + R[2, i] * command[2]
     tquat_t_times(quat[0], quat[1], quat[2], quat[3], command[3:], nu_r[3:])
-    xi_dot = np.empty(7)
+    xi_dot, at = _vector(work, at, 7)
     for i in range(3):
         xi_dot[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
     tquat_times(quat[0], quat[1], quat[2], quat[3], nu[3:], xi_dot[3:])
     w0, w1, w2 = nu[3], nu[4], nu[5]
-    SRt = np.empty((3, 3))  # -S(omega) R^T
+    SRt, at = _matrix(work, at, 3, 3)  # -S(omega) R^T
     for i in range(3):
         for j in range(3):
             Si0 = (0.0, w2, -w1)[i]
             Si1 = (-w2, 0.0, w0)[i]
             Si2 = (w1, -w0, 0.0)[i]
             SRt[i, j] = -Si0 * R[j, 0] + -Si1 * R[j, 1] + -Si2 * R[j, 2]
-    inner = np.empty(7)  # xi_d_ddot - Lambda (xi_dot - xi_d_dot)
+    inner, at = _vector(work, at, 7)  # xi_d_ddot - Lambda (xi_dot - xi_d_dot)
     for i in range(7):
         inner[i] = xi_d_ddot[i] - Lam[i] * (xi_dot[i] - xi_d_dot[i])
-    nu_r_dot = np.empty(6)
-    a3, b3 = np.empty(3), np.empty(3)
+    nu_r_dot, at = _vector(work, at, 6)
+    a3, at = _vector(work, at, 3)
+    b3, at = _vector(work, at, 3)
     for i in range(3):
         nu_r_dot[i] = (SRt[i, 0] * command[0] + SRt[i, 1] * command[1] + SRt[i, 2] * command[2]) + \
             (R[0, i] * inner[0] + R[1, i] * inner[1] + R[2, i] * inner[2])
@@ -809,22 +831,24 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
     tquat_t_times(quat[0], quat[1], quat[2], quat[3], inner[3:], b3)
     for i in range(3):
         nu_r_dot[3 + i] = a3[i] + b3[i]
-    s = np.empty(6)
+    s, at = _vector(work, at, 6)
     for i in range(6):
         s[i] = nu[i] - nu_r[i]
     # the regressor with the extensions' columns
-    water = np.zeros(6)  # navigation.NavigationFilter.water: [R^T c; 0] (c_D = 0 without vertical_current)
+    water, at = _vector(work, at, 6)
+    water[:] = 0.0  # navigation.NavigationFilter.water: [R^T c; 0] (c_D = 0 without vertical_current)
     if ci[I_RELATIVE_DRAG]:
         c_down = st[S_NAV_X + 8] if ci[I_VERTICAL_WATER] else 0.0
         for i in range(3):
             water[i] = R[0, i] * st[S_NAV_X + 6] + R[1, i] * st[S_NAV_X + 7] + R[2, i] * c_down
-    Y = np.empty((6, n))
+    Y, at = _matrix(work, at, 6, n)
     regressor(nu, nu_r, nu_r_dot, water, Y)
     extra_columns(ci, R, Y)
     # the law (adaptation.py)
     law = ci[I_LAW]
     tau_prev = st[S_TAU:S_TAU + 6]
-    e1 = np.zeros(6)
+    e1, at = _vector(work, at, 6)
+    e1[:] = 0.0
     weight = 1.0  # Robust.tracking_weight
     if ci[I_ROBUST] and cf[F_DEADZONE] != 0.0:
         snorm = math.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2] + s[3] * s[3] + s[4] * s[4] + s[5] * s[5])
@@ -845,8 +869,10 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
     elif law == LAW_BGF:
         # prediction.FilteredRegressor.update
         lf = cf[F_LAMBDAF]
-        Yv = np.empty((6, n))
-        regressor(nu, nu, np.zeros(6), water, Yv)
+        Yv, at = _matrix(work, at, 6, n)
+        zero, at = _vector(work, at, 6)
+        zero[:] = 0.0
+        regressor(nu, nu, zero, water, Yv)
         extra_columns(ci, R, Yv)
         nu_prev, nu_f, y = st[S_NU_PREV:S_NU_PREV + 6], st[S_NU_F:S_NU_F + 6], st[S_Y:S_Y + 6]
         if st[S_FILTERS_STARTED] == 0.0:
@@ -863,11 +889,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
                 y[i] = decay * y[i] + (1.0 - decay) * tau_prev[i]
         nu_prev[:] = nu
         Y_velocity_prev[:, :] = Yv
-        W = W_velocity.copy()
+        W, at = _matrix(work, at, 6, n)
+        W[:, :] = W_velocity
         for i in range(6):
             W[i, i] += lf * (nu[i] - nu_f[i])
         if h > 0.0:
-            WtW = np.empty((n, n))
+            WtW, at = _matrix(work, at, n, n)
             for i in range(n):
                 for j in range(i + 1):
                     v = 0.0
@@ -883,20 +910,20 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
                     v = 0.5 * ((decay * P_inverse[i, j] + held * WtW[i, j]) + (decay * P_inverse[j, i] + held * WtW[j, i]))
                     P_inverse[i, j] = v
                     P_inverse[j, i] = v
-            G = np.empty((n, n))
+            G, at = _matrix(work, at, n, n)
             hl = h * leakage
             for i in range(n):
                 for j in range(n):
                     G[i, j] = P_inverse[i, j] + h * WtW[i, j]
                 if ci[I_ROBUST] and leakage != 0.0:
                     G[i, i] = G[i, i] + hl
-            prediction = np.empty(6)  # W a - y
+            prediction, at = _vector(work, at, 6)  # W a - y
             for i in range(6):
                 v = 0.0
                 for j in range(n):
                     v += W[i, j] * a_hat[j]
                 prediction[i] = v - y[i]
-            gradient = np.empty(n)
+            gradient, at = _vector(work, at, n)
             for j in range(n):
                 ys, we = 0.0, 0.0
                 for i in range(6):
@@ -906,12 +933,12 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
                     gradient[j] = weight * ys + we + leakage * (a_hat[j] - a0[j])
                 else:
                     gradient[j] = ys + we
-            L = np.empty((n, n))
+            L, at = _matrix(work, at, n, n)
             if not cholesky(G, L, n):
                 return NOT_POSITIVE_DEFINITE
-            delta = np.empty(n)
+            delta, at = _vector(work, at, n)
             cholesky_solve(L, gradient, delta, n)
-            u = np.empty(n)
+            u, at = _vector(work, at, n)
             for j in range(n):
                 u[j] = a_hat[j] - h * delta[j]
             if ci[I_PROJECTION]:
@@ -921,7 +948,9 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
             st[S_UNCHECKED] += 1.0  # BGF._advance_gain
             if st[S_UNCHECKED] >= ci[I_CHECK_EVERY]:
                 st[S_UNCHECKED] = 0.0
-                code = measure_gain(cf, st, P_inverse)
+                M, at = _matrix(work, at, n, n)
+                acc, at = _vector(work, at, n)
+                code = measure_gain_into(cf, st, P_inverse, L, M, acc)  # L: G's factor, used
                 if code != OK:
                     return code
             else:
@@ -963,7 +992,7 @@ def step(t, h, pos_in, quat_in, nu_in, ci, cf, st, a_hat, a0, lower, upper, P_in
         row[O_POS + i], row[O_POS_D + i], row[O_POS_ERR + i] = pos[i], xi_d[i], xi_error[i]
     for i in range(4):
         row[O_QUAT + i], row[O_QUAT_D + i], row[O_QUAT_ERR + i] = quat[i], xi_d[3 + i], xi_error[3 + i]
-    Rd = np.empty((3, 3))  # Reference.nu = J+(q_d) xi_d_dot
+    Rd, at = _matrix(work, at, 3, 3)  # Reference.nu = J+(q_d) xi_d_dot
     rquat(xi_d[3], xi_d[4], xi_d[5], xi_d[6], Rd)
     for i in range(3):
         row[O_NU_D + i] = Rd[0, i] * xi_d_dot[0] + Rd[1, i] * xi_d_dot[1] + Rd[2, i] * xi_d_dot[2]

@@ -5,8 +5,11 @@ control step and FMU, in the same order, so the same bits -- but the step of eve
 one compiled loop (`_batch_kernel.fly_chunk`): the fast kernel called from compiled code, the FMU's
 fmi2SetReal / fmi2DoStep / fmi2GetReal called by address (`Plant.c_step`), the sensors and the current
 transliterated. Python comes back once per chunk of steps to draw the random numbers (the models' own
-numpy generators, in their order) and keep the rows. Why: one run alone pays 10-30 us of Python a
-step around its 5-18 us of arithmetic (measured: `uuv bench batch`).
+numpy generators, in their order). The loop writes each run's rows, truth and allocation straight
+into arrays that hold its whole run (a scaled run's grow when it outlasts its duration): keeping
+each chunk's rows as copies and joining them was ~0.5 us a run-step (fresh pages, two copies).
+Why batched: one run alone pays 10-30 us of Python a step around its 5-18 us of arithmetic
+(measured: `uuv bench batch`).
 
 The plant is anything with `c_step()`, `time`, `messages` and `failure(function, status, mark)`
 (bridge.plant.Plant), so this module never touches fmpy. In thruster mode the kernel allocates and the
@@ -25,7 +28,7 @@ from uuv.core.sensors import sensors_from
 from uuv.scenario import load_scenario
 
 from .closed_loop import THRUSTER_SERIES, TRUTH, Run
-from .fast import A_COMMAND, A_REQUESTED, A_THRUST, row_length, series_from_rows
+from .fast import A_COMMAND, A_REQUESTED, A_THRUST, I_ALLOCATE, row_length, series_from_rows
 from .node import Controller
 
 CHUNK = 500  # steps between the loop's returns to Python: 5 s at dt = 10 ms
@@ -101,9 +104,12 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     time_limit = np.array([s.run.time_limit for s in scenarios])
     status, code = np.zeros(R, dtype=np.int64), np.zeros(R, dtype=np.int64)
     refused, done = np.zeros((R, 13)), np.zeros(R, dtype=np.int64)
-    width = max(row_length(law.n) for law in laws)
-    rows, truth = np.zeros((R, chunk, width)), np.zeros((R, chunk, bk.TRUTH_WIDTH))
-    allocated = np.zeros((R, chunk) + max(law.allocation.shape for law in laws))  # thruster mode: each step's table
+    # each run's series, written by the loop where they stay: room for its whole run when unscaled
+    capacity = [chunk * -(-(int(s.run.duration / s.run.dt) + 2) // chunk) for s in scenarios]
+    rows = _typed(np.zeros((c, row_length(law.n))) for c, law in zip(capacity, laws))
+    truth = _typed(np.zeros((c, bk.TRUTH_WIDTH)) for c in capacity)
+    allocated = _typed(np.zeros((c if law.ci[I_ALLOCATE] else 0,) + law.allocation.shape)  # thruster mode: each
+                       for c, law in zip(capacity, laws))                                   # step's table
     varying = np.array([o.varying for o in oceans])
     mean = np.array([o.mean for o in oceans])
     phi = np.array([o.phi for o in oceans])
@@ -122,16 +128,23 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     vr_current, vr_out = raw[0].vr_current, raw[0].vr_out
     functions = (_SET_REAL(set_real), _DO_STEP(do_step), _SET_REAL(get_real))
 
-    kept_rows, kept_truth, kept_allocated = ([[] for _ in range(R)] for _ in range(3))
+    flown = np.zeros(R, dtype=np.int64)
     marks = [0] * R
+    current_draws, sensor_draws = np.zeros((R, chunk, 3)), np.zeros((R, 4, 1, 6))
     start, cpu_start = time.perf_counter(), time.process_time()
     k0 = 0
     while (status == bk.RUNNING).any():
         running = np.flatnonzero(status == bk.RUNNING)
-        current_draws = np.zeros((R, chunk, 3))
         counts = np.array([[_fresh_samples(k0, chunk, latency[r, j], period[r, j]) for j in range(4)] for r in range(R)])
-        sensor_draws = np.zeros((R, 4, max(1, int(counts.max())), 6))
+        if counts.max() > sensor_draws.shape[2]:
+            sensor_draws = np.zeros((R, 4, int(counts.max()), 6))
         for r in running:
+            if capacity[r] < k0 + chunk:  # a scaled run past its duration's room: twice the room
+                capacity[r] = max(2 * capacity[r], k0 + chunk)
+                for series in (rows, truth, allocated):
+                    grown = np.zeros((capacity[r] if len(series[r]) else 0,) + series[r].shape[1:])
+                    grown[:len(series[r])] = series[r]
+                    series[r] = grown
             if varying[r]:
                 current_draws[r] = oceans[r].rng.standard_normal((chunk, 3))
             if not perfect[r]:
@@ -143,36 +156,31 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
                      run_duration, time_limit, *law_lists, status, code, refused, done, rows, truth, allocated, varying, mean,
                      phi, drive, current, current_draws, perfect, ring, sigma, period, latency, walk, bias,
                      sensor_draws, cursor, held)
-        for r in running:
-            kept_rows[r].append(rows[r, :done[r], :row_length(laws[r].n)].copy())
-            kept_truth[r].append(truth[r, :done[r]].copy())
-            kept_allocated[r].append(allocated[r, :done[r], :laws[r].allocation.shape[0]].copy())
+        flown += done
         k0 += chunk
     wall_s, cpu_s = time.perf_counter() - start, time.process_time() - cpu_start
     for plant, t in zip(plants, fmu_time):
         plant.time = float(t)
 
-    steps = [sum(len(c) for c in kept) for kept in kept_rows]
-    share = [n / max(1, sum(steps)) for n in steps]
+    share = flown / max(1, flown.sum())
     return [_outcome(bk, scenarios[r], controllers[r], plants[r], int(status[r]), int(code[r]), refused[r], marks[r],
-                     kept_rows[r], kept_truth[r], kept_allocated[r], wall_s * share[r], cpu_s * share[r])
+                     rows[r][:flown[r]], truth[r][:flown[r]], allocated[r][:flown[r]], wall_s * share[r],
+                     cpu_s * share[r])
             for r in range(R)]
 
 
 def _outcome(bk, scenario, controller, plant, status, code, refused, mark, rows, truth, allocated, wall_s, cpu_s):
-    """One run's `Run`, or the exception `simulate` would have raised where it stopped."""
+    """One run's `Run` from its recorded steps, or the exception `simulate` would have raised where it stopped."""
     if status == bk.CONTROL_FAILED:
-        t = sum(len(c) for c in rows) * scenario.run.dt  # the step refused: the first not recorded
+        t = len(rows) * scenario.run.dt  # the step refused: the first not recorded
         return controller.fast_failure(t, refused[0:3], refused[3:7], refused[7:13], code)
     if status == bk.PLANT_FAILED:
         call, fmi_status = divmod(code, 8)
         return plant.failure(("fmi2SetReal", "fmi2SetReal", "fmi2DoStep", "fmi2GetReal")[call], fmi_status, mark)
-    true = np.concatenate(truth)
-    series = series_from_rows(np.concatenate(rows), controller.n_parameters)
+    series = series_from_rows(rows, controller.n_parameters)
     for name, at in zip(TRUTH, (slice(0, 3), slice(3, 7), slice(7, 13), slice(13, 16))):
-        series[name] = true[:, at].copy()
+        series[name] = truth[:, at].copy()
     if controller.allocator is not None:
-        table = np.concatenate(allocated)
         for name, column in zip(THRUSTER_SERIES, (A_REQUESTED, A_THRUST, A_COMMAND)):
-            series[name] = table[:, :, column].copy()
+            series[name] = allocated[:, :, column].copy()
     return Run(scenario.name, scenario.controller.law, scenario.run.dt, wall_s, series, cpu_s=cpu_s)

@@ -116,6 +116,13 @@ def row_length(n: int) -> int:
     return O_A_HAT + n + 2 + 6 + 3 + 6 + 6
 
 
+def work_length(n: int) -> int:
+    """The size of the step's workspace (its temporaries, carved in `_fast_kernel.step` in order): 157
+    values of fixed-size vectors and 3x3 matrices, Y, Y(nu, nu, 0) and W (6 x n), WtW, G, the Cholesky
+    factor and L^-1 (n x n), four n-vectors."""
+    return 157 + 18 * n + 4 * n * n + 4 * n
+
+
 # --- error codes of the kernel ----------------------------------------------------------------------
 OK, NOT_FINITE, NO_DIRECTION, NOT_POSITIVE_DEFINITE, BAD_SHAPE = 0, 1, 2, 3, 4
 
@@ -252,11 +259,12 @@ class FastLaw:
         self.att_P = np.zeros((6, 6))
         self.att_history = np.zeros((att_hist, 4))
         self.row = np.zeros(row_length(n))
+        self.work = np.zeros(work_length(n))
         self.layout = row_layout(n)
         self._getters = {}  # RowState.fields' getters over this layout
         self._arrays = (self.ci, self.cf, self.st, self.a_hat, self.a0, self.lower, self.upper, self.P_inverse,
                         self.W_velocity, self.Y_velocity, self.nav_P, self.history, self.att_P, self.att_history,
-                        self.allocation, self.row)  # the kernel's, in order
+                        self.allocation, self.row, self.work)  # the kernel's, in order
         if c.law == "bgf":  # ||P(0)||_F and lambda(0) the kernel's way
             code = _fast_gain(self)
             if code != OK:
