@@ -118,9 +118,9 @@ def row_length(n: int) -> int:
 
 def work_length(n: int) -> int:
     """The size of the step's workspace (its temporaries, carved in `_fast_kernel.step` in order): 157
-    values of fixed-size vectors and 3x3 matrices, Y, Y(nu, nu, 0) and W (6 x n), WtW, G, the Cholesky
-    factor and L^-1 (n x n), four n-vectors."""
-    return 157 + 18 * n + 4 * n * n + 4 * n
+    values of fixed-size vectors and 3x3 matrices, Y, Y(nu, nu, 0) and W (6 x n), G and its Cholesky
+    factor (n x n), L^-1 (n x (n + 3)), three n-vectors."""
+    return 157 + 18 * n + 2 * n * n + n * (n + 3) + 3 * n
 
 
 # --- error codes of the kernel ----------------------------------------------------------------------
