@@ -17,7 +17,10 @@ What the kernel does differently from the reference (all of it exact in exact ar
     not from its eigenvalues; a failed factorisation is an error, where the reference's eigenvalues
     would have gone on silently;
   - the 18x18 (to 23x23) solves by Cholesky (the matrices are symmetric positive definite), not LU;
-  - every product written out as loops: sums run in a fixed sequential order, not BLAS's;
+  - every product written out as loops: sums run in a fixed sequential order, not BLAS's (where the
+    loops are blocked, four sums side by side in registers, each keeps that order: the same bits);
+  - products with an exact zero factor left out of W^T W (they add +-0 to a sum started at +0: no bit);
+  - no array allocated a step: the temporaries live in a workspace (`work_length`);
   - with [controller] gain_check_every = k, ||P||_F measured every k-th step, as the reference does.
 Results so agree with the reference to round-off (relative ~1e-15 per step), not to the bit: the
 reference stays the default, and the shipped scenarios fly it bit for bit.

@@ -68,6 +68,15 @@ def test_each_batched_run_is_the_run_flown_alone(batched):
         assert {**run.summary(), "wall_s": 0} == {**alone.summary(), "wall_s": 0}
 
 
+def test_a_scaled_run_outlasting_its_room_is_still_the_run_flown_alone(batched):
+    """The loop writes a run's rows into arrays sized for its duration; the scaled run slows and
+    flies past that, so its arrays grew mid-run (compared to the bit in the test above)."""
+    scenarios, runs = batched
+    scaled = VARIED.index(("paper_scaling", {"run.duration": 3.0}))
+    room = int(scenarios[scaled].run.duration / scenarios[scaled].run.dt) + 2
+    assert len(runs[scaled].time) > room + 37  # past the first room, rounded up to the chunk of 37
+
+
 def test_the_runs_really_differ(batched):
     """Not one run seven times: the varied scenarios fly varied trajectories and lengths."""
     _, runs = batched

@@ -402,6 +402,76 @@ def test_the_fast_kernel_refuses_what_the_reference_refuses():
     np.testing.assert_allclose(messages[1][1], messages[0][1], rtol=1e-12, atol=1e-9)
 
 
+# --- the blocked loops: the same bits as one sum at a time ----------------------------------------------
+
+def sequential_cholesky(A) -> list:
+    """The Cholesky factor in Python floats, each entry's sum alone over k ascending (the order the
+    kernel documents)."""
+    n, L = len(A), [[0.0] * len(A) for _ in A]
+    for j in range(n):
+        d = A[j][j]
+        for k in range(j):
+            d -= L[j][k] * L[j][k]
+        L[j][j] = math.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i][j]
+            for k in range(j):
+                v -= L[i][k] * L[j][k]
+            L[i][j] = v / L[j][j]
+    return L
+
+
+def sequential_frobenius_of_inverse(L) -> float:
+    """||(L L^T)^-1||_F in Python floats: M = L^-1 and each entry of M^T M summed alone over k ascending,
+    the squares added row by row, column by column."""
+    n, M = len(L), [[0.0] * len(L) for _ in L]
+    for i in range(n):
+        for j in range(i):
+            v = 0.0
+            for k in range(j, i):
+                v -= L[i][k] * M[k][j]
+            M[i][j] = v / L[i][i]
+        M[i][i] = 1.0 / L[i][i]
+    total = 0.0
+    for i in range(n):
+        for j in range(i + 1):
+            v = 0.0
+            for k in range(i, n):
+                v += M[k][i] * M[k][j]
+            total += v * v if i == j else 2.0 * v * v
+    return math.sqrt(total)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 7, 8, 18, 22, 23])
+def test_the_blocked_factorisation_and_gain_norm_are_one_sum_at_a_time_to_the_bit(n):
+    """cholesky (four rows at a time) and frobenius_of_inverse (four entries at a time, its sums started
+    at a block's first column over a zeroed upper triangle) give exactly the bits of the plain
+    sequential sums, at every n the remainder loops see; their buffers start as NaN, so nothing
+    unwritten is read into a result."""
+    from controller import _fast_kernel
+
+    rng = np.random.default_rng(n)
+    X = rng.standard_normal((n, 3 * n))
+    A = X @ X.T / n + 1e-3 * np.eye(n)  # ill-conditioned enough that the last bits vary
+    L = np.full((n, n), np.nan)
+    assert _fast_kernel.cholesky(A, L, n)
+    expected = sequential_cholesky(A.tolist())
+    assert L.tolist() == expected
+    M = np.full((n, n + 3), np.nan)
+    assert _fast_kernel.frobenius_of_inverse(L, n, M) == sequential_frobenius_of_inverse(expected)
+
+
+def test_a_workspace_too_short_is_refused_before_any_state_moves():
+    """The step's temporaries live in the law's workspace (fast.work_length(n)); a shorter one would be
+    written past its end, so the kernel refuses it (BAD_SHAPE) and leaves the state as it was."""
+    law = Controller(fast("paper_bgf"))._fast
+    short = law._arrays[:-1] + (np.zeros(fast_layout.work_length(law.n) - 1),)
+    before = [a.copy() for a in law._arrays[:-1]]
+    assert law._step(0.0, 0.0, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6), *short) == fast_layout.BAD_SHAPE
+    assert all(np.array_equal(a, b) for a, b in zip(law._arrays[:-1], before))
+    assert law.step(0.0, 0.0, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(6)) == fast_layout.OK
+
+
 # --- the gain's norm against exact arithmetic -------------------------------------------------------------
 
 def exact_frobenius_of_inverse(A) -> float:
