@@ -197,11 +197,11 @@ def cholesky(A, L, n) -> bool:
                 v3 -= L[i + 3, k] * ljk
             L[i, j], L[i + 1, j], L[i + 2, j], L[i + 3, j] = v0 / ljj, v1 / ljj, v2 / ljj, v3 / ljj
             i += 4
-        for i in range(i, n):
-            v = A[i, j]
+        for r in range(i, n):  # the rows left over
+            v = A[r, j]
             for k in range(j):
-                v -= L[i, k] * L[j, k]
-            L[i, j] = v / ljj
+                v -= L[r, k] * L[j, k]
+            L[r, j] = v / ljj
         for i in range(j):
             L[i, j] = 0.0
     return True

@@ -28,7 +28,14 @@ from uuv.core.sensors import sensors_from
 from uuv.scenario import load_scenario
 
 from .closed_loop import THRUSTER_SERIES, TRUTH, Run
-from .fast import A_COMMAND, A_REQUESTED, A_THRUST, I_ALLOCATE, row_length, series_from_rows
+from .fast import (
+    A_COMMAND,
+    A_REQUESTED,
+    A_THRUST,
+    I_ALLOCATE,
+    row_length,
+    series_from_rows,
+)
 from .node import Controller
 
 CHUNK = 500  # steps between the loop's returns to Python: 5 s at dt = 10 ms
