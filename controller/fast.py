@@ -17,7 +17,10 @@ What the kernel does differently from the reference (all of it exact in exact ar
     not from its eigenvalues; a failed factorisation is an error, where the reference's eigenvalues
     would have gone on silently;
   - the 18x18 (to 23x23) solves by Cholesky (the matrices are symmetric positive definite), not LU;
-  - every product written out as loops: sums run in a fixed sequential order, not BLAS's;
+  - every product written out as loops: sums run in a fixed sequential order, not BLAS's (where the
+    loops are blocked, four sums side by side in registers, each keeps that order: the same bits);
+  - products with an exact zero factor left out of W^T W (they add +-0 to a sum started at +0: no bit);
+  - no array allocated a step: the temporaries live in a workspace (`work_length`);
   - with [controller] gain_check_every = k, ||P||_F measured every k-th step, as the reference does.
 Results so agree with the reference to round-off (relative ~1e-15 per step), not to the bit: the
 reference stays the default, and the shipped scenarios fly it bit for bit.
@@ -114,6 +117,13 @@ class RowState:
 
 def row_length(n: int) -> int:
     return O_A_HAT + n + 2 + 6 + 3 + 6 + 6
+
+
+def work_length(n: int) -> int:
+    """The size of the step's workspace (its temporaries, carved in `_fast_kernel.step` in order): 157
+    values of fixed-size vectors and 3x3 matrices, Y, Y(nu, nu, 0) and W (6 x n), G and its Cholesky
+    factor (n x n), L^-1 (n x (n + 3)), three n-vectors."""
+    return 157 + 18 * n + 2 * n * n + n * (n + 3) + 3 * n
 
 
 # --- error codes of the kernel ----------------------------------------------------------------------
@@ -252,11 +262,12 @@ class FastLaw:
         self.att_P = np.zeros((6, 6))
         self.att_history = np.zeros((att_hist, 4))
         self.row = np.zeros(row_length(n))
+        self.work = np.zeros(work_length(n))
         self.layout = row_layout(n)
         self._getters = {}  # RowState.fields' getters over this layout
         self._arrays = (self.ci, self.cf, self.st, self.a_hat, self.a0, self.lower, self.upper, self.P_inverse,
                         self.W_velocity, self.Y_velocity, self.nav_P, self.history, self.att_P, self.att_history,
-                        self.allocation, self.row)  # the kernel's, in order
+                        self.allocation, self.row, self.work)  # the kernel's, in order
         if c.law == "bgf":  # ||P(0)||_F and lambda(0) the kernel's way
             code = _fast_gain(self)
             if code != OK:
