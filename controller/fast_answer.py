@@ -86,7 +86,7 @@ def _compile():
     vector, matrix = types.float64[::1], types.float64[:, ::1]
     signature = types.int64(types.Array(types.uint8, 1, "C", readonly=True), types.int64[::1], vector,
                             types.uint8[::1], types.uint8[::1], types.int64[::1], vector, vector, vector, vector,
-                            vector, vector, matrix, matrix, matrix, matrix, matrix, matrix, matrix, matrix, vector)
+                            vector, vector, matrix, matrix, matrix, matrix, matrix, matrix, matrix, matrix, vector, vector)
     stamp = _stamp()
     odometry_id, odometry_extra, odometry_size = ODOMETRY.id, ODOMETRY.crc_extra, ODOMETRY_SIZE
     controls_id, controls_extra, controls_size = CONTROLS.id, CONTROLS.crc_extra, CONTROLS_SIZE
@@ -102,7 +102,7 @@ def _compile():
 
     @numba.njit(signature, cache=True, error_model="numpy", nogil=True)
     def answer(frame, io, fio, payload, out, ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity,
-               Y_velocity, nav_P, history, att_P, att_history, allocation, row):
+               Y_velocity, nav_P, history, att_P, att_history, allocation, row, work):
         """The answer to one datagram (see the module's docstring); NOT_MINE before any state moves."""
         if stamp < 0:  # never: the stamp is in the cache's key only
             return NOT_MINE
@@ -155,7 +155,7 @@ def _compile():
         io[IO_TIME_USEC] = time_usec  # what the step was at, whatever it returns
         code = _fast_kernel.step(t, 0.0 if np.isnan(last) else t - last, fio[F_POS:F_POS + 3], fio[F_QUAT:F_QUAT + 4],
                     fio[F_NU:F_NU + 6], ci, cf, st, a_hat, a0, lower, upper, P_inverse, W_velocity, Y_velocity, nav_P,
-                    history, att_P, att_history, allocation, row)
+                    history, att_P, att_history, allocation, row, work)
         if code != ok:
             return KERNEL_FAILED if code == not_positive_definite else NOT_MINE
         fio[F_LAST_TIME] = t
