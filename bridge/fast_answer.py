@@ -131,8 +131,5 @@ class StateFrame:
             frame[end + 2] = signing.link_id
             frame[end + 3:end + 9] = signing.timestamp.to_bytes(8, "little")[:6]
             frame[end + 9:] = hashlib.sha256(signing.secret_key + frame[:end + 9]).digest()[:6]
-            signing.timestamp += 1
-        mav.seq = (mav.seq + 1) % 256
-        mav.total_packets_sent += 1
-        mav.total_bytes_sent += len(frame)
+        lean.advance(mav, len(frame))
         return frame
