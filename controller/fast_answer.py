@@ -30,7 +30,6 @@ copy with the old kernel inside.
 import hashlib
 import sys
 import time
-import traceback
 from pathlib import Path
 
 import numpy as np
@@ -321,5 +320,4 @@ class FastAnswer:
             raise self.controller.fast_failure(t_usec * 1e-6, *np.split(self.fio[F_POS:F_NU + 6], (3, 7)),
                                                 fast.NOT_POSITIVE_DEFINITE)
         except Exception:
-            self.process._event("error", f"error handling ODOMETRY: {traceback.format_exc(limit=3)}")
-            return self.process._refuse("handler_error")
+            return self.process._handler_error("ODOMETRY")

@@ -78,8 +78,13 @@ class LinkedProcess:
                 return self._refuse("wrong_source")
             return self._dispatch(msg)
         except Exception:
-            self._event("error", f"error handling {msg.get_type()}: {traceback.format_exc(limit=3)}")
-            return self._refuse("handler_error")
+            return self._handler_error(msg.get_type())
+
+    def _handler_error(self, kind: str):
+        """In a handler's `except`: the error logged with its traceback and counted, never raised out of
+        the loop (`_handle`'s, and the controller's fast path's)."""
+        self._event("error", f"error handling {kind}: {traceback.format_exc(limit=3)}")
+        return self._refuse("handler_error")
 
     def _refuse(self, reason: str):
         self.rejected[reason] += 1
