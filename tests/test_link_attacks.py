@@ -26,6 +26,9 @@ from uuv.runlog.reader import read_run
 from uuv.scenario import load_scenario
 
 DURATION = 5.0  # simulated s: 500 lockstep steps
+# a run under attack flies longer: its log shows it flying up to 0.25 s of wall time late (its flush
+# period), by which a fast machine has flown more than 5 s; its trajectory's first 5 s are the clean run's
+ATTACKED_DURATION = 20.0
 FLOOD = Path(__file__).with_name("flood.py")
 FLOOD_RATE = 100_000  # datagrams/s in all, half to each process
 FLOOD_MAX_S = 120  # the flood stops by itself after this, whatever happens to the test
@@ -153,7 +156,7 @@ def _forgeries() -> tuple[list[bytes], list[bytes]]:
                          ids=["signed by default", "no-signing, latched"])
 def test_uuv_run_cannot_be_hijacked_by_forged_datagrams(tmp_path, clean, flags, counter):
     out = tmp_path / "run"
-    run = subprocess.Popen(uuv("run", "paper_bgf", "--duration", DURATION, "--out", out, *flags),
+    run = subprocess.Popen(uuv("run", "paper_bgf", "--duration", ATTACKED_DURATION, "--out", out, *flags),
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     printed = []
     reader = threading.Thread(target=lambda: printed.extend(run.stdout), daemon=True)
@@ -173,7 +176,9 @@ def test_uuv_run_cannot_be_hijacked_by_forged_datagrams(tmp_path, clean, flags, 
     assert run.wait(120) == 0
     reader.join(10)
     assert "run succeeded" in "".join(printed)
-    assert np.array_equal(plant_trajectory(out), clean[0])  # not one forged command was applied
+    attacked = plant_trajectory(out)
+    assert len(attacked) == round(ATTACKED_DURATION / 0.01) + 1
+    assert np.array_equal(attacked[:len(clean[0])], clean[0])  # not one forged command was applied (lockstep: a prefix)
     bridge, controller = summary(out / "bridge_summary.json"), summary(out / "controller_summary.json")
     assert bridge["signing"] == controller["signing"] == ("off" if flags else "on")
     for who in (bridge, controller):
