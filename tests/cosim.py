@@ -142,8 +142,8 @@ class Relay:
     held, so the bridge keeps re-sending one state and is certain to be mid-run.
     Whatever a test injects into either process then is read before the run goes on: `release()` sends
     the held datagrams only after it, and each socket's queue is first in, first out. (Waiting for the
-    growing log instead races the run: its chunks show a step up to ~2 s of simulated time late, and
-    a fast machine flies the rest of a short run before the test has sent anything.)"""
+    growing log instead races the run: it is flushed every 0.25 s of wall time, in which a fast machine
+    flies the rest of a short run before the test has sent anything -- CI's did, for a 5-s run.)"""
 
     def __init__(self, bridge_port: int):
         self.front, self.back = udp_socket(), udp_socket()
