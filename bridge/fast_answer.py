@@ -23,7 +23,6 @@ controller's 10-Hz reference report, which follows its command, is logged at the
 (the general path logged it at either, as its read happened to catch it; `tests/test_bridge_fast_answer.py`).
 """
 
-import hashlib
 import math
 import struct
 import time
@@ -127,9 +126,6 @@ class StateFrame:
         if self.signing is not None:
             self.signing.keep_near_wall_clock(mav)
             self.signing.cover_outgoing(mav)
-            signing = mav.signing
-            frame[end + 2] = signing.link_id
-            frame[end + 3:end + 9] = signing.timestamp.to_bytes(8, "little")[:6]
-            frame[end + 9:] = hashlib.sha256(signing.secret_key + frame[:end + 9]).digest()[:6]
+            frame[end + 2:] = lean.signature(mav.signing, frame[:end + 2])
         lean.advance(mav, len(frame))
         return frame

@@ -54,10 +54,16 @@ def pack(mav: mavlink.MAVLink, cls, payload: bytes) -> bytes:
     crc = mcrf4xx(bytes((cls.crc_extra,)), mcrf4xx(frame[1:], 0xFFFF))
     frame += crc.to_bytes(2, "little")
     if signed:
-        frame += bytes((signing.link_id,)) + signing.timestamp.to_bytes(8, "little")[:6]
-        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        frame += signature(signing, frame)
     advance(mav, len(frame))
     return frame
+
+
+def signature(signing, head) -> bytes:
+    """The 13-byte signature block of a frame whose bytes up to its CRC are `head`, under pymavlink's
+    `signing` state (link id, timestamp, key) as `MAVLink.send` signs (`advance` then moves it on)."""
+    block = bytes((signing.link_id,)) + signing.timestamp.to_bytes(8, "little")[:6]
+    return block + hashlib.sha256(signing.secret_key + head + block).digest()[:6]
 
 
 def advance(mav: mavlink.MAVLink, length: int) -> None:
