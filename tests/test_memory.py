@@ -18,6 +18,7 @@ beyond IDLE_MAX_QUEUE: x1.0003, x1.0007, x1.0003, backlog 64.
 
 import os
 
+import numpy as np
 import pytest
 
 from cosim import Processes, Relay
@@ -26,9 +27,12 @@ from uuv.runlog.reader import read_run
 from uuv.runlog.writer import IDLE_MAX_QUEUE
 
 WARM_S, LATE_S, DURATION_S = 8.0, 34.0, 40.0  # 4000 steps at dt = 10 ms
+HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is 4 x the median of its 4 increments
 # From WARM_S to LATE_S; before: see the docstring. With coverage measuring the children
 # (`pytest --cov`) the new code grew x1.0032-1.0060 (controller) and up to x1.0082 (bridge), x1.0006-1.0015 and
-# x1.0015-1.0024 without; the old code's controller x1.022-1.115 fails either way.
+# x1.0015-1.0024 without; the old code's controller x1.022-1.115 fails either way. A leak grows every
+# increment alike; one jump (an arena of Python's allocator, ~1 MB once: the bridge's 49.34 -> 49.98 MB,
+# x1.013, in one full suite of three, x1.0017-1.0019 in seven runs alone) moves one increment only.
 BOUNDS = {"controller": 1.01, "bridge": 1.012}
 
 
@@ -45,19 +49,19 @@ def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
     run = Processes(tmp_path, "paper_bgf", DURATION_S, controller_env=os.environ | {"PYTHONTRACEMALLOC": "1"},
                     via=Relay.via(relays))
     pids = {"bridge": run.bridge.pid, "controller": run.controller.pid}
-    rss = {}
-    for moment, at_s, timeout in (("warm", WARM_S, 120), ("late", LATE_S, 300)):
-        relays[0].hold_after(round(at_s / 0.01), timeout)  # the run waits there while it is measured
-        rss[moment] = {who: _rss(pid) for who, pid in pids.items()}
+    series = {who: [] for who in pids}
+    for k, at_s in enumerate(np.linspace(WARM_S, LATE_S, HOLDS)):
+        relays[0].hold_after(round(at_s / 0.01), 120 if k == 0 else 300)  # the run waits while it is measured
+        for who, pid in pids.items():
+            series[who].append(_rss(pid))
         relays[0].release()
-    start, late = rss["warm"], rss["late"]
-    assert None not in late.values(), f"a process ended before it was measured late in its flight: {late}"
+    assert None not in [kb for values in series.values() for kb in values], f"a process ended early: {series}"
     assert run.wait(300) == (0, 0)
     relays[0].stop()
-    ratios = {who: late[who] / start[who] for who in pids}
+    ratios = {who: 1 + (HOLDS - 1) * float(np.median(np.diff(kb))) / kb[0] for who, kb in series.items()}
     backlog = {who: int(read_run(tmp_path / f"{who}.mcap").metadata["log_stats"]["max_backlog"]) for who in pids}
-    print(f"\nRSS after {WARM_S:g} s -> {LATE_S:g} s of {DURATION_S:g} s: " + ", ".join(
-        f"{who} {start[who] / 1024:.2f} -> {late[who] / 1024:.2f} MB (x{ratios[who]:.4f}, max backlog "
+    print(f"\nRSS from {WARM_S:g} s to {LATE_S:g} s of {DURATION_S:g} s: " + ", ".join(
+        f"{who} {' -> '.join(f'{kb / 1024:.2f}' for kb in series[who])} MB (x{ratios[who]:.4f}, max backlog "
         f"{backlog[who]})" for who in pids))
     assert all(ratio < BOUNDS[who] for who, ratio in ratios.items()), ratios
     assert all(depth <= IDLE_MAX_QUEUE for depth in backlog.values()), backlog
