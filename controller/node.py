@@ -102,7 +102,7 @@ def estimate_from(scenario: Scenario):
         return Estimate(truth)
     robust = NOT_ROBUST
     if c.projection or c.dead_zone or c.leakage:
-        bounds = tuple(np.array(b) for b in c.bounds(scenario.plant.value("W"))) if c.projection else None
+        bounds = tuple(np.array(b) for b in c.bounds()) if c.projection else None
         robust = Robust(c.dead_zone, c.leakage, bounds)
     if c.law == "teb":
         return TEB(c.estimate0(truth), c.gamma, robust)

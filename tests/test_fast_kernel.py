@@ -118,7 +118,7 @@ def branches(series, scenario) -> dict[str, np.ndarray]:
     if c.dead_zone:
         out["dead_zone"] = np.linalg.norm(series["s"], axis=1) <= c.dead_zone
     if c.projection:
-        lower, upper = (np.array(b) for b in c.bounds(scenario.plant.value("W")))
+        lower, upper = (np.array(b) for b in c.bounds())
         out["at_lower"], out["at_upper"] = series["a_hat"] == lower, series["a_hat"] == upper
     return out
 

@@ -1,6 +1,6 @@
 """Real water (README "Real water"): the current and the sensors between plant and controller, the
 same in both runners; the law's extensions and their bounds; the evidence of current_spiral."""
-
+import dataclasses
 import json
 import math
 import subprocess
@@ -67,13 +67,16 @@ def test_overrides_reach_the_sensor_subtables_and_the_paper_defaults_are_perfect
     s = load_scenario("paper_bgf", {"sensors.position.rate": 5.0, "sensors.position.latency": 0.1})
     assert (s.sensors.position.rate, s.sensors.position.latency, s.sensors.velocity.rate) == (5.0, 0.1, 0.0)
     assert not s.sensors.perfect
-    ext = load_scenario(EXTENDED).controller
-    lower, upper = ext.bounds(1815.0)  # W - B within 10 % of W, z_GB within 0.1 m, d free
-    assert ext.n_parameters == 22 and lower == (0.0,) * 18 + (-181.5, -181.5, -math.inf, -math.inf)
-    assert upper == (1e4,) * 18 + (181.5, 181.5, math.inf, math.inf)
-    assert ext.bounds(0.0) == ((0.0,) * 18 + (-math.inf,) * 4, (1e4,) * 18 + (math.inf,) * 4)  # no weight, no scale
-    W = load_scenario(EXTENDED).plant.value("W")
-    assert W == 1815.0 and load_scenario(EXTENDED, {"plant.W": 100.0}).controller.bounds(100.0)[1][18:20] == (10.0, 10.0)
+    unbounded = dataclasses.replace(load_scenario(EXTENDED).controller, a_min=None, a_max=None)
+    assert unbounded.bounds() == ((0.0,) * 18 + (-math.inf,) * 4, (1e4,) * 18 + (math.inf,) * 4)  # the issue's defaults
+    ext = load_scenario(EXTENDED)  # bounds the restoring pair by what it knows of its vehicle: 0.1 W, 0.1 m W
+    lower, upper = ext.controller.bounds()
+    W = ext.plant.value("W")
+    assert ext.controller.n_parameters == 22 and lower == (0.0,) * 18 + (-0.1 * W, -0.1 * W, -math.inf, -math.inf)
+    assert upper == (1e4,) * 18 + (0.1 * W, 0.1 * W, math.inf, math.inf)
+    assert load_scenario(EXTENDED, {"controller.projection": False}).controller.a_min is None  # they go with it
+    with pytest.raises(ScenarioError, match=r"a_max: bounds without projection"):  # unless given with it
+        load_scenario(EXTENDED, {"controller.projection": False, "controller.a_max": [1.0] * 22})
 
 
 # -- the models -------------------------------------------------------------------------------------
@@ -306,7 +309,7 @@ UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4, "contro
 @pytest.fixture(scope="module")
 def flown_600s():
     """The clean BGF, the extended law, and the extended law with its restoring pair unbounded (the
-    default before their bounds), over the issue's 600 s, with the fast kernel (equal to the
+    default, which the scenario replaces by its bounds), over the issue's 600 s, with the fast kernel (equal to the
     reference to round-off, tests/test_fast_kernel.py; 10x quicker): over 120 s the start
     transient dominates both runs' RMS (clean 0.039 m, 0.010 rad; extended 0.051 m, 0.019 rad: within
     2x), which says nothing about the water, and the estimates have not settled."""
@@ -323,7 +326,7 @@ def flown_600s():
 @pytest.mark.slow
 def test_no_estimate_leaves_its_bounds(flown_600s):
     scenario, run, _ = flown_600s["extended"]
-    lower, upper = (np.array(b) for b in scenario.controller.bounds(scenario.plant.value("W")))
+    lower, upper = (np.array(b) for b in scenario.controller.bounds())
     assert np.all(run.a_hat >= lower) and np.all(run.a_hat <= upper)
     late = (np.arange(len(run.a_hat)) > 100)[:, None]
     assert np.any(np.isclose(run.a_hat[:, :18], 0.0, atol=1e-9) & late)  # it did bite: drag and inertia at 0

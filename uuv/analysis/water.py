@@ -115,7 +115,7 @@ def held_at_bound(a_hat, a, scenario) -> np.ndarray:
     if not c.projection:
         return np.zeros(len(a_hat), dtype=bool)
     near = 0.01 * np.maximum(np.abs(a), GROWTH_FLOOR)
-    return np.any([np.abs(a_hat - np.array(b)) <= near for b in c.bounds(scenario.plant.value("W"))], axis=0)
+    return np.any([np.abs(a_hat - np.array(b)) <= near for b in c.bounds()], axis=0)
 
 
 def parameter_names(scenario) -> list[str]:

@@ -70,7 +70,7 @@ def _bounds(fig: Figure, runs: list[LoggedRun]) -> None:
     for i, run in enumerate(runs):
         state, c = run[STATE], run.scenario.controller
         names, truths = water.parameter_names(run.scenario), water.truths(run.scenario)
-        lower, upper = c.bounds(run.scenario.plant.value("W")) if c.projection else ([np.nan] * len(names),) * 2
+        lower, upper = c.bounds() if c.projection else ([np.nan] * len(names),) * 2
         for k, ax in enumerate(axes.flat[:len(names)]):
             values = state["a_hat"][:, k]
             ax.plot(state.t, values, color=_colour(i), lw=1.0)

@@ -115,12 +115,6 @@ class ActuatorsConfig:
 
 DEFAULT_CAPACITY = (2500.0, 2500.0, 2500.0, 250.0, 500.0, 500.0)  # [ardusub] capacity of a wrench-mode plant [ours]
 DEFAULT_UPPER_BOUND = 1e4  # inertia (kg, kg.m2) and drag (N.s/m, N.s2/m2, ...) bounds of the projection [ours]
-# The restoring pair's default bounds, scaled by the vehicle's weight W ([plant] W, known from a scale):
-# |W - B| <= NET_WEIGHT_FRACTION W and |z_GB W| <= CG_CB_DISTANCE W [ours]. A vehicle is trimmed near neutral
-# (the paper's vehicle here 20 N = 1.1 % of W, the BlueROV2 Heavy 0.98 N = 0.7 %) and its CG sits a few cm
-# below its CB (0.02 m here, 0.01 m for the Heavy [vB2022]): both bounds are 5-14x those, either sign.
-NET_WEIGHT_FRACTION = 0.1
-CG_CB_DISTANCE = 0.1  # m
 
 
 @dataclass(frozen=True)
@@ -154,13 +148,13 @@ class ControllerConfig:
                                  "c the navigation filter's current estimate (needs [navigation] filter) [ours; "
                                  "paper: no current]")
     projection: bool = _field(False, "project a_hat onto [a_min, a_max] (TEB: per axis; BGF: in the metric of "
-                              "P^-1) [ours; paper: none]")
+                              "P^-1; an override to false drops the file's bounds) [ours; paper: none]")
     a_min: tuple[float, ...] | None = _field(None, "lower bounds, one per parameter (-inf allowed); default "
-                                             "0 for inertia and drag, -0.1 W and -0.1 m W for W - B and z_GB W "
-                                             "([plant] W; -inf if 0), -inf for the disturbance [ours]", infinite=True)
+                                             "0 for inertia and drag, -inf for the restoring pair and the disturbance "
+                                             "[ours]", infinite=True)
     a_max: tuple[float, ...] | None = _field(None, "upper bounds, one per parameter (inf allowed); default "
-                                             "1e4 for inertia and drag, 0.1 W and 0.1 m W for W - B and z_GB W "
-                                             "([plant] W; inf if 0), inf for the disturbance [ours]", infinite=True)
+                                             "1e4 for inertia and drag, inf for the restoring pair and the disturbance "
+                                             "[ours]", infinite=True)
     dead_zone: float = _field(0.0, "no tracking-error adaptation while |s| <= this, scaled in above it "
                               "(0 = off) [ours; paper: none]", ge=0.0)
     leakage: float = _field(0.0, "sigma-modification: a_hat_dot gets -sigma Gain (a_hat - a_hat(0)) (1/s; "
@@ -194,20 +188,13 @@ class ControllerConfig:
             base = tuple(self.initial_estimate * a for a in (*truth[:18], *restoring))
         return base + (0.0,) * self.disturbance_axes
 
-    def bounds(self, weight: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """(a_min, a_max): the given ones, else physical: inertia and drag in [0, 1e4]; with `restoring`,
-        |W - B| <= 0.1 W and |z_GB W| <= 0.1 m W for the vehicle's weight W ([plant] W; unbounded where W is
-        0, not given: nothing to scale them by); the disturbance unbounded.
-
-        Why the restoring pair needs bounds: on a level path z_GB W's column [0, 0, 0, k_b,y, -k_b,x, 0] is
-        the roll and pitch angle itself, ~0 but for the noise and the errors the law is correcting: weakly
-        excited, and a value of either sign is an attitude stiffness the tracking term can use.
-        Unbounded, it ran to -1218 N.m over 600 s (truth 36; current_spiral_extended, README "Real water")."""
-        restoring = ((NET_WEIGHT_FRACTION * weight, CG_CB_DISTANCE * weight) if self.restoring and weight > 0.0
-                     else (math.inf,) * (2 * self.restoring))
-        free = (math.inf,) * self.disturbance_axes
-        lower = self.a_min or (0.0,) * 18 + tuple(-b for b in restoring) + tuple(-b for b in free)
-        upper = self.a_max or (DEFAULT_UPPER_BOUND,) * 18 + restoring + free
+    def bounds(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(a_min, a_max): the given ones, else physical: inertia, added mass and drag in [0, 1e4], the rest (the
+        restoring pair, the disturbance) free, as issue 12 asks; a scenario that knows its vehicle bounds them
+        (current_spiral_extended: the restoring pair within 0.1 W)."""
+        free = (math.inf,) * (self.n_parameters - 18)
+        lower = self.a_min or (0.0,) * 18 + tuple(-b for b in free)
+        upper = self.a_max or (DEFAULT_UPPER_BOUND,) * 18 + free
         return lower, upper
 
 
@@ -512,6 +499,10 @@ def _merge(raw: Mapping, overrides: Mapping[str, Any], where: str) -> dict:
         table[key] = value
         if section == "plant" and key in _ATTITUDE_KEYS:  # one initial attitude replaces the other
             table.pop(_ATTITUDE_KEYS[key], None)
+    if overrides.get("controller.projection") is False:  # a file's bounds mean nothing without it: they go with it
+        for key in ("a_min", "a_max"):
+            if f"controller.{key}" not in overrides:
+                merged["controller"].pop(key, None)
     return merged
 
 
@@ -757,7 +748,7 @@ def _check_law(s: Scenario):
             raise ScenarioError(f"{where} {key}: expected {n} values, one per parameter (18 + 2 restoring + 3 "
                                 f"disturbance, 2 with restoring, as switched on), got {len(getattr(c, key))}")
     if c.projection:
-        lower, upper = c.bounds(s.plant.value("W"))
+        lower, upper = c.bounds()
         a0 = c.estimate0(s.plant.parameters + s.plant.restoring_parameters)
         for i, (lo, hi, a) in enumerate(zip(lower, upper, a0)):
             if not lo <= hi:
