@@ -6,7 +6,8 @@ shape, bytes), recorded from 8f7e5bb's runs, which every later head has reproduc
 A change that moves any series by one bit in any of the four runs fails here.
 
 Bits depend on the machine's kernels as well as on the code: numpy and OpenBLAS pick their vector kernels
-from the CPU at run time, and a kernel of another width sums in another order. So the runs are flown in a
+from the CPU at run time, and a kernel of another width sums in another order (measured: with
+OpenBLAS's Prescott kernels, `OPENBLAS_CORETYPE=Prescott`, all four runs' digests differ). So the runs are flown in a
 child process with the kernels pinned to the recording machine's (numpy's AVX2 dispatch, OpenBLAS's Haswell
 kernels), which any x86-64 CPU with AVX2 and FMA can run; on one without them the test is skipped, saying
 why. What else the bits rest on is pinned by constraints.txt (numpy above all) and the FMU's flags
