@@ -30,11 +30,14 @@ from .variables import MODEL_IDENTIFIER
 # `generate` is imported where it is used: a process that never builds or loads the FMU (the
 # controller, `uuv report`) need not load it.
 
-CFLAGS = ("-std=c99", "-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
+# -O3, not -O2: the FMU's 10-ms step (10 RK4 sub-steps) 4.4-5.1 -> 3.3-3.8 us (`_fmu_step_us`, `uuv bench batch`'s
+# floor; each build 3 times, alternated, twice; -fno-math-errno measured no gain). It changes no value (no
+# fast-math, no contraction): the paper's runs stay bit for bit (tests/test_paper_bits.py).
+CFLAGS = ("-std=c99", "-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
           "-static-libgcc")
 # Cross targets: the same language, warnings and optimisation; no FP contraction; -fPIC only where it
 # means something (clang rejects it, under -Werror, for Windows).
-CROSS_CFLAGS = ("-std=c99", "-O2", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
+CROSS_CFLAGS = ("-std=c99", "-O3", "-shared", "-fvisibility=hidden", "-Wall", "-Wextra", "-Werror",
                 "-ffp-contract=off")
 CROSS_EXTRA = "uuv-cosim[cross]"
 

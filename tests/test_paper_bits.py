@@ -11,7 +11,7 @@ OpenBLAS's Prescott kernels, `OPENBLAS_CORETYPE=Prescott`, all four runs' digest
 child process with the kernels pinned to the recording machine's (numpy's AVX2 dispatch, OpenBLAS's Haswell
 kernels), which any x86-64 CPU with AVX2 and FMA can run; on one without them the test is skipped, saying
 why. What else the bits rest on is pinned by constraints.txt (numpy above all) and the FMU's flags
-(`fmu_src/build.py`: no FP contraction)."""
+(`fmu_src/build.py`: no FP contraction, no fast-math)."""
 import hashlib
 import json
 import os
