@@ -120,7 +120,9 @@ def add_commands(commands) -> None:
         "torques, parameter estimates vs truth (the panels of the paper's Fig. 5), ||P||_F and lambda, e1, "
         "sigma_dot and mu, requested vs applied X with the limit (Fig. 6) -- and report.md with a metrics table "
         "(the definitions of `uuv simulate`), plus metrics.json. Several runs are overlaid, and the table gets a "
-        "difference column per run after the first. Given a `uuv sweep` folder instead: ECDFs and histograms of the "
+        "difference column per run after the first. A real-water run (imperfect sensors or the law's extensions) also "
+        "gets a Real-water section: tracking errors from the truth, each estimate's range and growth, the disturbance "
+        "estimate against the true current drag. Given a `uuv sweep` folder instead: ECDFs and histograms of the "
         "metrics, each metric against each axis, heat maps of the grid axes, and the worst runs, each written out "
         "as a scenario that `uuv run` flies alone.")
     report.add_argument("runs", metavar="RUN", nargs="+", help=run_help + ", or one sweep folder")
