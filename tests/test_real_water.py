@@ -303,6 +303,23 @@ def test_the_unextended_law_is_measurably_worse_on_the_same_seed(flown):
     assert plain["truth_rms_attitude_error_rad"] > 3 * extended["truth_rms_attitude_error_rad"]
 
 
+@pytest.mark.slow
+def test_the_navigation_filter_beats_the_measurement_it_is_given(flown):
+    """What the filter is for (issue 12: "show both, raw and filtered"): against the truth, after the
+    first 20 s, the position it hands the law is far better than the acoustic fix it is given (5 Hz, 100 ms
+    late: on the 4-m/s spiral the held, late fix is ~0.8 m behind, measured; the filter 0.023 m), and the
+    body velocity better than the DVL's (0.041 against 0.011 m/s)."""
+    run = flown[EXTENDED][1]
+    late = run.time > 20.0
+
+    def rms(a, b):
+        return float(np.sqrt(np.mean(np.sum((a[late] - b[late]) ** 2, axis=1))))
+    filtered, raw = rms(run.pos, run.true_pos), rms(run.pos_raw, run.true_pos)
+    assert filtered < 0.1 * raw and filtered < 0.05, (filtered, raw)
+    filtered, raw = rms(run.nu[:, :3], run.true_nu[:, :3]), rms(run.nu_raw[:, :3], run.true_nu[:, :3])
+    assert filtered < 0.5 * raw, (filtered, raw)
+
+
 UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4, "controller.a_max": [1e4] * 18 + [math.inf] * 4}
 
 
