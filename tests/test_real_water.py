@@ -413,17 +413,18 @@ def test_the_paper_runs_log_nothing_new_and_keep_their_vector_sizes():
 
 
 def test_dead_zone_and_leakage_do_what_they_say():
-    """Dead zone: no adaptation from |s| <= delta; sigma-modification: with no error, a_hat returns to a_hat(0)."""
-    from controller.adaptation import BGF, TEB, Robust
+    """TEB's dead zone: no adaptation from |s| <= delta; sigma-modification: with no error, a_hat returns to
+    a_hat(0); projection onto the bounds. (BGF's, whose prediction term still acts inside the dead zone:
+    tests/test_real_water_terms.py, against the closed form of a step.)"""
+    from controller.adaptation import TEB, Robust
     rng = np.random.default_rng(1)
     Y, nu, tau = rng.standard_normal((6, 18)), rng.standard_normal(6), rng.standard_normal(6)
     small = np.full(6, 0.01)  # |s| = 0.0245
-    for law in (TEB(np.ones(18), 50.0, Robust(dead_zone=0.05)), BGF(np.ones(18), 0.001, 10.0, 1e4, 10.0, Robust(dead_zone=0.05))):
-        law.update(0.0, Y, small, nu, tau)
-        before = law.a_hat.copy()
-        law.update(0.01, Y, small, nu, np.zeros(6))
-        if isinstance(law, TEB):
-            assert np.array_equal(law.a_hat, before)
+    law = TEB(np.ones(18), 50.0, Robust(dead_zone=0.05))
+    law.update(0.0, Y, small, nu, tau)
+    before = law.a_hat.copy()
+    law.update(0.01, Y, small, nu, np.zeros(6))
+    assert np.array_equal(law.a_hat, before)
     leaky = TEB(np.ones(18), 50.0, Robust(leakage=1.0))
     leaky.a_hat = np.full(18, 3.0)
     for _ in range(500):  # 5 s at 1/s through gamma = 50: e^-250
