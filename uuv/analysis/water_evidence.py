@@ -4,19 +4,29 @@ Flies in process, on the same seeds, the noise-free current-free BGF (`paper_bgf
 in real water (`current_spiral`), the extended law in the same water (`current_spiral_extended`) and
 that law with its restoring pair unbounded (the default before their bounds), with the navigation
 filter's default acceleration noise (before the scenario's measured one), with the law's drag against
-the filter's vertical current too (the default), with a dead zone or with sigma-modification, each for `--duration` seconds of reference
-(default 600), and prints per run the truth-based RMS errors, each estimate's range over the last
-300 s and its growth, and the disturbance estimate against the true current drag.
+the filter's vertical current too (the default), with a dead zone or with sigma-modification, with the
+filter's nominal model (M, Dl, Dq) off the plant's by x0.8 and x1.25, with the drag against the body
+velocity (the disturbance d then carries the current's drag), and that without the navigation filter
+(raw position and velocity) and without the attitude filter too (every measurement raw), each for
+`--duration` seconds of reference (default 600), and prints per run the truth-based RMS errors (and
+their ratio to paper_bgf's), each estimate's range over the last 300 s and its growth, and the
+disturbance estimate against the true current drag.
 
 The robust variants' values: dead zone delta = 0.1, the RMS of |s| that the sensors alone cause (the
 extended law in this scenario without current and restoring forces: |s| RMS 0.10, median 0.09);
 leakage sigma = 0.01 1/s, a 100-s time constant, slow next to the 600-s run and to the spiral's
-16-s period.
+16-s period. The nominal model's factors: the filter predicts with M, Dl, Dq as a designer knows them
+([navigation] inertia, linear_drag, quadratic_drag, the plant's own by default); x0.8 and x1.25 (all
+three vectors at once) is a designer 20-25 % off. Without the navigation filter the law cannot take
+the drag through the water (relative_drag needs the filter's current), so those rows switch it off and
+are compared with the relative_drag = false row, the same law with the filter.
 """
 
 import argparse
 import json
 import math
+
+import numpy as np
 
 from uuv.cli.plugins import simulate
 from uuv.scenario import DEFAULT_UPPER_BOUND, NavigationConfig, load_scenario
@@ -27,6 +37,18 @@ DEAD_ZONE, LEAKAGE = 0.1, 0.01
 UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4,
                        "controller.a_max": [DEFAULT_UPPER_BOUND] * 18 + [math.inf] * 4}
 DEFAULT_ACCELERATION_NOISE = NavigationConfig.acceleration_noise
+NOMINAL_FACTORS = (0.8, 1.25)
+ABSOLUTE_DRAG = {"controller.relative_drag": False}
+RAW_NAVIGATION = {**ABSOLUTE_DRAG, "navigation.filter": False}
+
+
+def nominal_model(factor: float) -> dict:
+    """The filter's nominal M, Dl, Dq as current_spiral_extended flies them (the plant's) times `factor`."""
+    navigation = load_scenario("current_spiral_extended").navigation
+    return {f"navigation.{key}": [factor * x for x in getattr(navigation, key)]
+            for key in ("inertia", "linear_drag", "quadratic_drag")}
+
+
 RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {}),
         "current_spiral_extended": ("current_spiral_extended", {}),
         "current_spiral_extended, W - B and z_GB W unbounded": ("current_spiral_extended", UNBOUNDED_RESTORING),
@@ -35,7 +57,15 @@ RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {})
         "current_spiral_extended, vertical_current = true (the default)":
             ("current_spiral_extended", {"navigation.vertical_current": True}),
         f"current_spiral_extended, dead_zone = {DEAD_ZONE}": ("current_spiral_extended", {"controller.dead_zone": DEAD_ZONE}),
-        f"current_spiral_extended, leakage = {LEAKAGE}": ("current_spiral_extended", {"controller.leakage": LEAKAGE})}
+        f"current_spiral_extended, leakage = {LEAKAGE}": ("current_spiral_extended", {"controller.leakage": LEAKAGE}),
+        **{f"current_spiral_extended, the filter's nominal M, Dl, Dq x {f:g}": ("current_spiral_extended",
+                                                                              nominal_model(f))
+           for f in NOMINAL_FACTORS},
+        "current_spiral_extended, relative_drag = false": ("current_spiral_extended", ABSOLUTE_DRAG),
+        "current_spiral_extended, relative_drag = false, filter = false": ("current_spiral_extended", RAW_NAVIGATION),
+        "current_spiral_extended, relative_drag = false, filter = false, attitude_filter = false":
+            ("current_spiral_extended", {**RAW_NAVIGATION, "navigation.attitude_filter": False})}
+CLEAN = "paper_bgf"  # the run the others' errors are a ratio of
 
 
 def evidence(duration: float = 600.0, kernel: str | None = None) -> dict[str, dict]:
@@ -46,12 +76,22 @@ def evidence(duration: float = 600.0, kernel: str | None = None) -> dict[str, di
         overrides = {**overrides, "run.duration": duration, **({"controller.kernel": kernel} if kernel else {})}
         scenario = load_scenario(name, overrides)
         run = simulate(scenario)
-        figures = water.summary(water.from_simulation(run), scenario)
+        truth = water.from_simulation(run)
+        figures = water.summary(truth, scenario)
+        if scenario.controller.disturbance:
+            figures["disturbance_error_rms"] = disturbance_error_rms(truth, scenario)
         figures["names"] = water.parameter_names(scenario)
         figures["truths"] = water.truths(scenario)
         figures["wall_s"] = run.wall_s
         results[label] = figures
     return results
+
+
+def disturbance_error_rms(truth: water.Truth, scenario) -> list[float]:
+    """RMS of d_hat - the true current drag over the window, per estimated axis (N, E (, D); N)."""
+    end, axes = water.window(truth), scenario.controller.disturbance_axes
+    error = truth.a_hat[end][:, -axes:] - water.true_drag(truth, scenario)[end][:, :axes]
+    return np.sqrt(np.mean(error ** 2, axis=0)).tolist()
 
 
 def main(argv=None) -> int:
@@ -62,22 +102,26 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="also write the figures to this file")
     args = parser.parse_args(argv)
     results = evidence(args.duration, args.kernel)
+    clean = results[CLEAN]
     for name, r in results.items():
-        print(f"{name}: RMS position error (truth) {r['truth_rms_position_error_m']:.4f} m, RMS attitude error "
-              f"(truth) {r['truth_rms_attitude_error_rad']:.4f} rad, max position error "
+        position, attitude = r["truth_rms_position_error_m"], r["truth_rms_attitude_error_rad"]
+        print(f"{name}: RMS position error (truth) {position:.4f} m ({position / clean['truth_rms_position_error_m']:.2f}"
+              f"x {CLEAN}'s), RMS attitude error (truth) {attitude:.4f} rad "
+              f"({attitude / clean['truth_rms_attitude_error_rad']:.2f}x), max position error "
               f"{r['truth_max_position_error_m']:.3f} m ({r['wall_s']:.0f} s wall)")
         print(f"  estimates over the last {r['window_s']:.0f} s: range / growth")
         print("   " + "; ".join(f"{n} {span:.3g} / {g:.2f}" for n, span, g in
                                 zip(r["names"], r["estimate_range"], r["estimate_growth"])))
         drifting = [n for n, d in zip(r["names"], r["estimate_drifting"]) if d]
         print(f"  drifting (|a_hat - a| rising over the last half): {', '.join(drifting) or 'none'}")
-        print("  final estimates / truth: " + ", ".join(f"{n} {x:.4g}" + (f" / {t:.4g}" if t == t else "")
+        print("  final estimates / truth: " + ", ".join(f"{n} {x:.4g}" + (f" / {t:.4g}" if not math.isnan(t) else "")
                                                        for n, x, t in zip(r["names"], r["final_estimate"], r["truths"])))
         if "disturbance_estimate_mean" in r:
             print("  disturbance d (N, E (, D); N), mean over the window: estimate "
                   + ", ".join(f"{x:.1f}" for x in r["disturbance_estimate_mean"]) + "; true current drag "
                   + ", ".join(f"{x:.1f}" for x in r["true_current_drag_mean"]) + " (RMS "
-                  + ", ".join(f"{x:.1f}" for x in r["true_current_drag_rms"]) + ")")
+                  + ", ".join(f"{x:.1f}" for x in r["true_current_drag_rms"]) + "); RMS of d_hat - drag "
+                  + ", ".join(f"{x:.1f}" for x in r["disturbance_error_rms"]))
     if args.json:
         with open(args.json, "w") as f:
             json.dump(results, f, indent=2)
