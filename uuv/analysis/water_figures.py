@@ -7,8 +7,10 @@ of a report of none.
 import numpy as np
 from matplotlib.figure import Figure
 
+from uuv.core.metrics import attitude_error_angles
+
 from . import water
-from .figures import TALL, FigureSpec, _colour, _grid, _legend
+from .figures import TALL, TIME_LABEL, FigureSpec, _colour, _grid, _legend
 from .metrics import STATE
 from .runs import LoggedRun
 
@@ -16,33 +18,69 @@ MEASURED, NAVIGATION, PLANT = "/sensors/measured", "/controller/navigation", "/p
 ZOOM_S = 20.0  # the last seconds shown sample by sample
 
 
+def roll(quat: np.ndarray) -> np.ndarray:
+    """Roll angle phi (rad) of each quaternion row (w, x, y, z, body to NED): atan2(R_32, R_33), as the FMU's."""
+    w, x, y, z = quat.T
+    return np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def law_state(state) -> tuple[np.ndarray, np.ndarray]:
+    """The attitude and the body velocity the law used at each step (its measurement, or its filters'
+    estimate where on), from what /controller/state logs: q = q_d + q_err (additive), nu = s + nu_r."""
+    return state["quat_d"] + state["quat_err"], state["s"] + state["nu_r"]
+
+
+def _on_truth(truth, other) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of the tables `truth` and `other` logged at the same simulation time."""
+    _, a, b = np.intersect1d(truth.log_time, other.log_time, return_indices=True)
+    return a, b
+
+
 def _true_vs_measured(fig: Figure, runs: list[LoggedRun]) -> None:
-    north, surge, error = _grid(fig, 3)[:, 0]
+    """Left the position, right the attitude: the last ZOOM_S seconds sample by sample (truth, the held
+    measurement, what the law used), then the whole run's error against the truth."""
+    axes = fig.subplots(3, 2, squeeze=False)
+    (north, roll_axis), (surge, rate), (error, attitude_error) = axes
     for i, run in enumerate(runs):
-        plant, measured = run[PLANT], run[MEASURED]
+        plant, measured, state = run[PLANT], run[MEASURED], run[STATE]
+        law_quat, law_nu = law_state(state)
         end = plant.t[-1] - ZOOM_S
-        keep, kept = plant.t >= end, measured.t >= end
-        north.plot(plant.t[keep], plant["pos"][keep, 0], color="k", lw=1.2)
-        north.step(measured.t[kept], measured["pos"][kept, 0], where="post", color=_colour(i), lw=1.0, alpha=0.8)
-        surge.plot(plant.t[keep], plant["nu"][keep, 0], color="k", lw=1.2)
-        surge.step(measured.t[kept], measured["nu"][kept, 0], where="post", color=_colour(i), lw=1.0, alpha=0.8)
-        _, a, b = np.intersect1d(plant.log_time, measured.log_time, return_indices=True)
+        keep, kept, held = plant.t >= end, measured.t >= end, state.t >= end
+        for ax, true, seen in ((north, plant["pos"][:, 0], measured["pos"][:, 0]),
+                               (surge, plant["nu"][:, 0], measured["nu"][:, 0]),
+                               (roll_axis, plant["euler"][:, 0], roll(measured["quat"])),
+                               (rate, plant["nu"][:, 5], measured["nu"][:, 5])):
+            ax.plot(plant.t[keep], true[keep], color="k", lw=1.2)
+            ax.step(measured.t[kept], seen[kept], where="post", color=_colour(i), lw=1.0, alpha=0.8)
+        roll_axis.plot(state.t[held], roll(law_quat)[held], color=_colour(i), ls="--", lw=1.4)
+        rate.plot(state.t[held], law_nu[held, 5], color=_colour(i), ls="--", lw=1.4)
+        a, b = _on_truth(plant, measured)
         error.plot(measured.t[b], np.linalg.norm(measured["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
                    lw=0.6, alpha=0.6)
+        attitude_error.plot(measured.t[b], attitude_error_angles(measured["quat"][b], plant["quat"][a]),
+                            color=_colour(i), lw=0.6, alpha=0.6)
+        a, b = _on_truth(plant, state)
+        attitude_error.plot(state.t[b], attitude_error_angles(law_quat[b], plant["quat"][a]), color=_colour(i),
+                            ls="--", lw=1.0)
         if NAVIGATION in run:
             nav = run[NAVIGATION]
             shown = nav.t >= end
             north.plot(nav.t[shown], nav["pos"][shown, 0], color=_colour(i), ls="--", lw=1.4)
             surge.plot(nav.t[shown], nav["nu"][shown, 0], color=_colour(i), ls="--", lw=1.4)
-            _, a, b = np.intersect1d(plant.log_time, nav.log_time, return_indices=True)
+            a, b = _on_truth(plant, nav)
             error.plot(nav.t[b], np.linalg.norm(nav["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
                        ls="--", lw=1.0)
-    north.set_ylabel(f"N (m), last {ZOOM_S:g} s")
-    surge.set_ylabel(f"u (m/s), last {ZOOM_S:g} s")
+    for ax, label in ((north, "N (m)"), (surge, "u (m/s)"), (roll_axis, "roll φ (rad)"), (rate, "yaw rate r (rad/s)")):
+        ax.set_ylabel(f"{label}, last {ZOOM_S:g} s")
     error.set_ylabel("‖p − p_true‖ (m)")
-    error.set_yscale("log")
+    attitude_error.set_ylabel("angle between q and q_true (rad)")
+    for ax in (error, attitude_error):
+        ax.set_yscale("log")
+        ax.set_xlabel(TIME_LABEL)
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
     _legend(fig, runs, (("truth", {"color": "k", "lw": 1.2}), ("measured (held)", {"lw": 1.0}),
-                        ("navigation filter", {"ls": "--", "lw": 1.4})))
+                        ("what the law used (navigation / attitude filter)", {"ls": "--", "lw": 1.4})))
 
 
 def _disturbance(fig: Figure, runs: list[LoggedRun]) -> None:
@@ -105,8 +143,8 @@ def _extended(run) -> bool:
 
 # (figure, which runs it applies to)
 FIGURES = (
-    (FigureSpec("true_vs_measured", "True against measured and filtered state: N, u and the position error",
-                (PLANT, MEASURED), _true_vs_measured, TALL), _imperfect),
+    (FigureSpec("true_vs_measured", "True against measured and filtered state: N, u, roll, yaw rate and the errors "
+                "against the truth", (PLANT, MEASURED, STATE), _true_vs_measured, (14.0, 9.0)), _imperfect),
     (FigureSpec("disturbance", "Disturbance estimate d̂ against the true current drag (NED)", (PLANT, STATE),
                 _disturbance, TALL), _with_disturbance),
     (FigureSpec("estimate_bounds", "Every parameter estimate with its bounds and the truth", (STATE,), _bounds,
