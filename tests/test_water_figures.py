@@ -116,18 +116,44 @@ def test_true_vs_measured_plots_the_truth_the_measurement_and_what_the_law_used(
         assert np.median(only(lines["law"]).get_ydata()) < np.median(only(lines["other"]).get_ydata())
 
 
+def body_drag(R, v, current, Dl, Dq) -> np.ndarray:
+    """The force the current adds in the body, D(v) v - D(v_rel) v_rel, v_rel = v - R^T c, per axis."""
+    v_rel = v - np.einsum("nji,nj->ni", R, current)
+    return (Dl + Dq * np.abs(v)) * v - (Dl + Dq * np.abs(v_rel)) * v_rel
+
+
+def assert_the_plant_applied(run) -> None:
+    """`body_drag` is the force the FMU applied, by its own balance: its logged nu_dot at row k is that
+    of the state after step k - 1, flown under row k - 1's wrench and current (the current logged with a
+    state is the one of the step that follows it), so there D(nu_rel) nu_rel = tau - C(nu) nu - g(q) -
+    M nu_dot (model.c), and D(nu) nu minus it is `body_drag` with row k - 1's current, no moment."""
+    plant, wrench, scenario = run[PLANT], run["/plant/wrench"], run.scenario
+    assert np.array_equal(plant.log_time[:len(wrench)], wrench.log_time)
+    value = scenario.plant.value
+    M, Dl, Dq = (np.array([value(f"{name}_{a}") for a in ("X", "Y", "Z", "K", "M", "N")]) for name in ("M", "Dl", "Dq"))
+    k = np.arange(1, len(wrench))
+    nu, R = plant["nu"][k], rotation(plant["quat"][k])
+    v, omega = nu[:, :3], nu[:, 3:]
+    coriolis = np.hstack((np.cross(omega, M[:3] * v), np.cross(v, M[:3] * v) + np.cross(omega, M[3:] * omega)))
+    down = R[:, 2, :]  # k_b = R^T e_3
+    r_g_x_down = value("z_GB") * np.stack((-down[:, 1], down[:, 0], np.zeros(len(k))), axis=1)
+    restoring = -np.hstack((value("W_minus_B") * down, value("W") * r_g_x_down))
+    through_water = wrench["applied"][k - 1] - coriolis - restoring - M * plant["nu_dot"][k]
+    added = (Dl + Dq * np.abs(nu)) * nu - through_water
+    assert np.allclose(added[:, 3:], 0.0, atol=1e-6)
+    assert np.allclose(added[:, :3], body_drag(R, v, plant["current"][k - 1], Dl[:3], Dq[:3]), rtol=1e-9, atol=1e-6)
+
+
 def test_the_disturbance_figure_plots_the_estimate_against_the_current_drag_the_plant_applies(run):
     plant, state, scenario = run[PLANT], run[STATE], run.scenario
     i, k = same_time(plant, state)
     # the drag the current adds, body frame: D(nu) nu - D(nu_rel) nu_rel, nu_rel = nu - R^T c, per axis
     # (the FMU's model.c), rotated to NED
-    R = rotation(plant["quat"][i])
-    v = plant["nu"][i, :3]
-    v_rel = v - np.einsum("nji,nj->ni", R, plant["current"][i])
-    Dl = np.array([scenario.plant.value(f"Dl_{a}") for a in "XYZ"])
-    Dq = np.array([scenario.plant.value(f"Dq_{a}") for a in "XYZ"])
-    drag = np.einsum("nij,nj->ni", R, (Dl + Dq * np.abs(v)) * v - (Dl + Dq * np.abs(v_rel)) * v_rel)
+    R, v = rotation(plant["quat"][i]), plant["nu"][i, :3]
+    Dl, Dq = (np.array([scenario.plant.value(f"{name}_{a}") for a in "XYZ"]) for name in ("Dl", "Dq"))
+    drag = np.einsum("nij,nj->ni", R, body_drag(R, v, plant["current"][i], Dl, Dq))
     assert np.abs(drag[:, 0]).max() > 50.0  # 0.5 m/s of current at ~4 m/s: a force worth drawing
+    assert_the_plant_applied(run)
     axes = drawn("disturbance", run).axes[:3]
     names = water_figures.water.parameter_names(scenario)
     for axis, ax in enumerate(axes):
