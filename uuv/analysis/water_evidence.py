@@ -5,12 +5,13 @@ in real water (`current_spiral`), the extended law in the same water (`current_s
 that law with its restoring pair unbounded (the default before their bounds), with the navigation
 filter's default acceleration noise (before the scenario's measured one), with the law's drag against
 the filter's vertical current too (the default), with a dead zone or with sigma-modification, with the
-filter's nominal model (M, Dl, Dq) off the plant's by x0.8 and x1.25, with the drag against the body
-velocity (the disturbance d then carries the current's drag), and that without the navigation filter
-(raw position and velocity) and without the attitude filter too (every measurement raw), each for
-`--duration` seconds of reference (default 600), and prints per run the truth-based RMS errors (and
-their ratio to paper_bgf's), each estimate's range over the last 300 s and its growth, and the
-disturbance estimate against the true current drag.
+filter's nominal model (M, Dl, Dq) off the plant's by x0.8 and x1.25 (also with the default
+acceleration noise, and one vector at a time x0.8), with the drag against the body velocity (the
+disturbance d then carries the current's drag), and that without the navigation filter (raw position
+and velocity) and without the attitude filter too (every measurement raw), each for `--duration`
+seconds of reference (default 600). Prints per run the truth-based RMS errors (and their ratio to
+paper_bgf's), the position and velocity the law was given against the truth, each estimate's range
+over the last 300 s and its growth, and the disturbance estimate against the true current drag.
 
 The robust variants' values: dead zone delta = 0.1, the RMS of |s| that the sensors alone cause (the
 extended law in this scenario without current and restoring forces: |s| RMS 0.10, median 0.09);
@@ -38,6 +39,7 @@ UNBOUNDED_RESTORING = {"controller.a_min": [0.0] * 18 + [-math.inf] * 4,
                        "controller.a_max": [DEFAULT_UPPER_BOUND] * 18 + [math.inf] * 4}
 DEFAULT_ACCELERATION_NOISE = NavigationConfig.acceleration_noise
 NOMINAL_FACTORS = (0.8, 1.25)
+NOMINAL_KEYS = ("inertia", "linear_drag", "quadratic_drag")
 ABSOLUTE_DRAG = {"controller.relative_drag": False}
 RAW_NAVIGATION = {**ABSOLUTE_DRAG, "navigation.filter": False}
 
@@ -45,8 +47,7 @@ RAW_NAVIGATION = {**ABSOLUTE_DRAG, "navigation.filter": False}
 def nominal_model(factor: float) -> dict:
     """The filter's nominal M, Dl, Dq as current_spiral_extended flies them (the plant's) times `factor`."""
     navigation = load_scenario("current_spiral_extended").navigation
-    return {f"navigation.{key}": [factor * x for x in getattr(navigation, key)]
-            for key in ("inertia", "linear_drag", "quadratic_drag")}
+    return {f"navigation.{key}": [factor * x for x in getattr(navigation, key)] for key in NOMINAL_KEYS}
 
 
 RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {}),
@@ -61,6 +62,13 @@ RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {})
         **{f"current_spiral_extended, the filter's nominal M, Dl, Dq x {f:g}": ("current_spiral_extended",
                                                                               nominal_model(f))
            for f in NOMINAL_FACTORS},
+        **{f"current_spiral_extended, the filter's nominal M, Dl, Dq x {f:g}, acceleration_noise = "
+           f"{DEFAULT_ACCELERATION_NOISE} (the default)":
+           ("current_spiral_extended", {**nominal_model(f), "navigation.acceleration_noise": DEFAULT_ACCELERATION_NOISE})
+           for f in NOMINAL_FACTORS},
+        **{f"current_spiral_extended, the filter's nominal {key} only x {NOMINAL_FACTORS[0]:g}":
+           ("current_spiral_extended", {f"navigation.{key}": nominal_model(NOMINAL_FACTORS[0])[f"navigation.{key}"]})
+           for key in NOMINAL_KEYS},
         "current_spiral_extended, relative_drag = false": ("current_spiral_extended", ABSOLUTE_DRAG),
         "current_spiral_extended, relative_drag = false, filter = false": ("current_spiral_extended", RAW_NAVIGATION),
         "current_spiral_extended, relative_drag = false, filter = false, attitude_filter = false":
@@ -83,8 +91,18 @@ def evidence(duration: float = 600.0, kernel: str | None = None) -> dict[str, di
         figures["names"] = water.parameter_names(scenario)
         figures["truths"] = water.truths(scenario)
         figures["wall_s"] = run.wall_s
+        figures.update(law_errors(run))
         results[label] = figures
     return results
+
+
+def law_errors(run) -> dict[str, float]:
+    """RMS of what the law was given (the navigation filter's estimate, else the measurement) against
+    the truth: 3-D position (m) and body velocity u, v, w (m/s)."""
+    def rms(error):
+        return float(np.sqrt(np.mean(np.sum(error ** 2, axis=1))))
+    return {"law_position_error_m": rms(run.pos - run.true_pos),
+            "law_velocity_error_m_s": rms(run.nu[:, :3] - run.true_nu[:, :3])}
 
 
 def disturbance_error_rms(truth: water.Truth, scenario) -> list[float]:
@@ -109,6 +127,8 @@ def main(argv=None) -> int:
               f"x {CLEAN}'s), RMS attitude error (truth) {attitude:.4f} rad "
               f"({attitude / clean['truth_rms_attitude_error_rad']:.2f}x), max position error "
               f"{r['truth_max_position_error_m']:.3f} m ({r['wall_s']:.0f} s wall)")
+        print(f"  the law's position and velocity against the truth (RMS): {r['law_position_error_m']:.4f} m, "
+              f"{r['law_velocity_error_m_s']:.4f} m/s")
         print(f"  estimates over the last {r['window_s']:.0f} s: range / growth")
         print("   " + "; ".join(f"{n} {span:.3g} / {g:.2f}" for n, span, g in
                                 zip(r["names"], r["estimate_range"], r["estimate_growth"])))
