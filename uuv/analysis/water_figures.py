@@ -95,7 +95,7 @@ def _disturbance(fig: Figure, runs: list[LoggedRun]) -> None:
                 ax.plot(truth.time, truth.a_hat[:, k - estimated], color=_colour(i), lw=1.6)
     for ax, axis in zip(axes, "NED"):
         ax.set_ylabel(f"force {axis} (N)")
-    _legend(fig, runs, (("true current drag R[D(ν)ν − D(ν_r)ν_r]", {"color": "k", "lw": 0.8}),
+    _legend(fig, runs, (("true current drag R[D(ν)ν − D(ν_rel)ν_rel]", {"color": "k", "lw": 0.8}),
                         ("estimate d̂", {"lw": 1.6})))
 
 
