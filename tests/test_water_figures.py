@@ -77,13 +77,17 @@ def test_true_vs_measured_plots_the_truth_the_measurement_and_what_the_law_used(
     zoom = lambda table: table.t >= plant.t[-1] - water_figures.ZOOM_S
     z, zm, zn, zs = zoom(plant), zoom(measured), zoom(nav), zoom(state)
     assert 0 < z.sum() < len(plant) and zm.sum() > 100
-    for ax, true, seen, law in ((north, plant["pos"][:, 0], measured["pos"][:, 0], (nav, zn, nav["pos"][:, 0])),
-                                (surge, plant["nu"][:, 0], measured["nu"][:, 0], (nav, zn, nav["nu"][:, 0]))):
+    law_pos, law_quat, law_nu = state["pos_d"] + state["pos_err"], state["quat_d"] + state["quat_err"], \
+        state["s"] + state["nu_r"]
+    for ax, true, seen, used, filtered in ((north, plant["pos"][:, 0], measured["pos"][:, 0], law_pos[:, 0],
+                                            nav["pos"][:, 0]),
+                                           (surge, plant["nu"][:, 0], measured["nu"][:, 0], law_nu[:, 0],
+                                            nav["nu"][:, 0])):
         lines = roles(ax)
         assert_line(only(lines["truth"]), plant.t[z], true[z])
         assert_line(only(lines["measured"]), measured.t[zm], seen[zm])
-        table, rows, values = law
-        assert_line(only(lines["law"]), table.t[rows], values[rows])
+        assert_line(only(lines["law"]), state.t[zs], used[zs])
+        assert np.allclose(used[zs], filtered[zn], rtol=1e-12, atol=1e-12)  # what the law used: the filter's
     # the roll the figure computes equals the FMU's own (logged) on the truth, and on the measurement
     # it is the textbook atan2(R_32, R_33)
     assert np.allclose(water_figures.roll(plant["quat"]), plant["euler"][:, 0], atol=1e-12)
@@ -91,20 +95,19 @@ def test_true_vs_measured_plots_the_truth_the_measurement_and_what_the_law_used(
     assert_line(only(lines["truth"]), plant.t[z], plant["euler"][z, 0])
     R = rotation(measured["quat"])
     assert np.allclose(only(lines["measured"]).get_ydata(), np.arctan2(R[zm, 2, 1], R[zm, 2, 2]), atol=1e-12)
-    law_quat = state["quat_d"] + state["quat_err"]
     R = rotation(law_quat)
     assert np.allclose(only(lines["law"]).get_ydata(), np.arctan2(R[zs, 2, 1], R[zs, 2, 2]), atol=1e-12)
     lines = roles(rate)
     assert_line(only(lines["truth"]), plant.t[z], plant["nu"][z, 5])
     assert_line(only(lines["measured"]), measured.t[zm], measured["nu"][zm, 5])
-    # what the law used, s + nu_r, is the navigation filter's output (its rates the attitude filter's)
-    law_rate = only(lines["law"]).get_ydata()
-    assert np.allclose(law_rate, nav["nu"][zn, 5], atol=1e-12) and not np.allclose(law_rate, nav["nu_raw"][zn, 5])
+    # what the law used is the navigation filter's output, its rates the attitude filter's (not the gyro's)
+    assert_line(only(lines["law"]), state.t[zs], law_nu[zs, 5])
+    assert np.allclose(law_nu[zs, 5], nav["nu"][zn, 5], atol=1e-12) and not np.allclose(law_nu[zs, 5], nav["nu_raw"][zn, 5])
     # the errors against the truth, recomputed on rows matched by time
     i, j = same_time(plant, measured)
     lines = roles(position_error)
     assert np.allclose(only(lines["other"]).get_ydata(), np.linalg.norm(measured["pos"][j] - plant["pos"][i], axis=1))
-    i, k = same_time(plant, nav)
+    i, k = same_time(plant, nav)  # the filter's own log
     assert np.allclose(only(lines["law"]).get_ydata(), np.linalg.norm(nav["pos"][k] - plant["pos"][i], axis=1))
     lines = roles(attitude_error)
     assert np.allclose(only(lines["other"]).get_ydata(), angle_between(measured["quat"][j], plant["quat"][i]), atol=1e-7)

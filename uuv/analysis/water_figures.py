@@ -14,7 +14,7 @@ from .figures import TALL, TIME_LABEL, FigureSpec, _colour, _grid, _legend
 from .metrics import STATE
 from .runs import LoggedRun
 
-MEASURED, NAVIGATION, PLANT = "/sensors/measured", "/controller/navigation", "/plant/state"
+MEASURED, PLANT = "/sensors/measured", "/plant/state"
 ZOOM_S = 20.0  # the last seconds shown sample by sample
 
 
@@ -24,10 +24,11 @@ def roll(quat: np.ndarray) -> np.ndarray:
     return np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
 
 
-def law_state(state) -> tuple[np.ndarray, np.ndarray]:
-    """The attitude and the body velocity the law used at each step (its measurement, or its filters'
-    estimate where on), from what /controller/state logs: q = q_d + q_err (additive), nu = s + nu_r."""
-    return state["quat_d"] + state["quat_err"], state["s"] + state["nu_r"]
+def law_state(state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The position, attitude and body velocity the law used at each step (the measurement, or its
+    filters' estimate where on), from what /controller/state logs: p = p_d + p_err, q = q_d + q_err
+    (additive), nu = s + nu_r."""
+    return state["pos_d"] + state["pos_err"], state["quat_d"] + state["quat_err"], state["s"] + state["nu_r"]
 
 
 def _on_truth(truth, other) -> tuple[np.ndarray, np.ndarray]:
@@ -43,33 +44,22 @@ def _true_vs_measured(fig: Figure, runs: list[LoggedRun]) -> None:
     (north, roll_axis), (surge, rate), (error, attitude_error) = axes
     for i, run in enumerate(runs):
         plant, measured, state = run[PLANT], run[MEASURED], run[STATE]
-        law_quat, law_nu = law_state(state)
+        law_pos, law_quat, law_nu = law_state(state)
         end = plant.t[-1] - ZOOM_S
         keep, kept, held = plant.t >= end, measured.t >= end, state.t >= end
-        for ax, true, seen in ((north, plant["pos"][:, 0], measured["pos"][:, 0]),
-                               (surge, plant["nu"][:, 0], measured["nu"][:, 0]),
-                               (roll_axis, plant["euler"][:, 0], roll(measured["quat"])),
-                               (rate, plant["nu"][:, 5], measured["nu"][:, 5])):
+        for ax, true, seen, used in ((north, plant["pos"][:, 0], measured["pos"][:, 0], law_pos[:, 0]),
+                                     (surge, plant["nu"][:, 0], measured["nu"][:, 0], law_nu[:, 0]),
+                                     (roll_axis, plant["euler"][:, 0], roll(measured["quat"]), roll(law_quat)),
+                                     (rate, plant["nu"][:, 5], measured["nu"][:, 5], law_nu[:, 5])):
             ax.plot(plant.t[keep], true[keep], color="k", lw=1.2)
             ax.step(measured.t[kept], seen[kept], where="post", color=_colour(i), lw=1.0, alpha=0.8)
-        roll_axis.plot(state.t[held], roll(law_quat)[held], color=_colour(i), ls="--", lw=1.4)
-        rate.plot(state.t[held], law_nu[held, 5], color=_colour(i), ls="--", lw=1.4)
-        a, b = _on_truth(plant, measured)
-        error.plot(measured.t[b], np.linalg.norm(measured["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
-                   lw=0.6, alpha=0.6)
-        attitude_error.plot(measured.t[b], attitude_error_angles(measured["quat"][b], plant["quat"][a]),
-                            color=_colour(i), lw=0.6, alpha=0.6)
-        a, b = _on_truth(plant, state)
-        attitude_error.plot(state.t[b], attitude_error_angles(law_quat[b], plant["quat"][a]), color=_colour(i),
-                            ls="--", lw=1.0)
-        if NAVIGATION in run:
-            nav = run[NAVIGATION]
-            shown = nav.t >= end
-            north.plot(nav.t[shown], nav["pos"][shown, 0], color=_colour(i), ls="--", lw=1.4)
-            surge.plot(nav.t[shown], nav["nu"][shown, 0], color=_colour(i), ls="--", lw=1.4)
-            a, b = _on_truth(plant, nav)
-            error.plot(nav.t[b], np.linalg.norm(nav["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
-                       ls="--", lw=1.0)
+            ax.plot(state.t[held], used[held], color=_colour(i), ls="--", lw=1.4)
+        for table, pos, quat, style in ((measured, measured["pos"], measured["quat"], {"lw": 0.6, "alpha": 0.6}),
+                                        (state, law_pos, law_quat, {"ls": "--", "lw": 1.0})):
+            a, b = _on_truth(plant, table)
+            error.plot(table.t[b], np.linalg.norm(pos[b] - plant["pos"][a], axis=1), color=_colour(i), **style)
+            attitude_error.plot(table.t[b], attitude_error_angles(quat[b], plant["quat"][a]), color=_colour(i),
+                                **style)
     for ax, label in ((north, "N (m)"), (surge, "u (m/s)"), (roll_axis, "roll φ (rad)"), (rate, "yaw rate r (rad/s)")):
         ax.set_ylabel(f"{label}, last {ZOOM_S:g} s")
     error.set_ylabel("‖p − p_true‖ (m)")
