@@ -7,42 +7,70 @@ of a report of none.
 import numpy as np
 from matplotlib.figure import Figure
 
+from uuv.core.metrics import attitude_error_angles
+
 from . import water
-from .figures import TALL, FigureSpec, _colour, _grid, _legend
+from .figures import TALL, TIME_LABEL, FigureSpec, _colour, _grid, _legend
 from .metrics import STATE
 from .runs import LoggedRun
 
-MEASURED, NAVIGATION, PLANT = "/sensors/measured", "/controller/navigation", "/plant/state"
+MEASURED, PLANT = "/sensors/measured", "/plant/state"
 ZOOM_S = 20.0  # the last seconds shown sample by sample
 
 
+def roll(quat: np.ndarray) -> np.ndarray:
+    """Roll angle phi (rad) of each quaternion row (w, x, y, z, body to NED): atan2(R_32, R_33), as the FMU's."""
+    w, x, y, z = quat.T
+    return np.arctan2(2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+
+
+def law_state(state) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The position, attitude and body velocity the law used at each step (the measurement, or its
+    filters' estimate where on), from what /controller/state logs: p = p_d + p_err, q = q_d + q_err
+    (additive), nu = s + nu_r."""
+    return state["pos_d"] + state["pos_err"], state["quat_d"] + state["quat_err"], state["s"] + state["nu_r"]
+
+
+def _on_truth(truth, other) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of the tables `truth` and `other` logged at the same simulation time."""
+    _, a, b = np.intersect1d(truth.log_time, other.log_time, return_indices=True)
+    return a, b
+
+
 def _true_vs_measured(fig: Figure, runs: list[LoggedRun]) -> None:
-    north, surge, error = _grid(fig, 3)[:, 0]
+    """Left the position, right the attitude: the last ZOOM_S seconds sample by sample (truth, the held
+    measurement, what the law used), then the whole run's error against the truth."""
+    axes = fig.subplots(3, 2, squeeze=False)
+    (north, roll_axis), (surge, rate), (error, attitude_error) = axes
     for i, run in enumerate(runs):
-        plant, measured = run[PLANT], run[MEASURED]
+        plant, measured, state = run[PLANT], run[MEASURED], run[STATE]
+        law_pos, law_quat, law_nu = law_state(state)
         end = plant.t[-1] - ZOOM_S
-        keep, kept = plant.t >= end, measured.t >= end
-        north.plot(plant.t[keep], plant["pos"][keep, 0], color="k", lw=1.2)
-        north.step(measured.t[kept], measured["pos"][kept, 0], where="post", color=_colour(i), lw=1.0, alpha=0.8)
-        surge.plot(plant.t[keep], plant["nu"][keep, 0], color="k", lw=1.2)
-        surge.step(measured.t[kept], measured["nu"][kept, 0], where="post", color=_colour(i), lw=1.0, alpha=0.8)
-        _, a, b = np.intersect1d(plant.log_time, measured.log_time, return_indices=True)
-        error.plot(measured.t[b], np.linalg.norm(measured["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
-                   lw=0.6, alpha=0.6)
-        if NAVIGATION in run:
-            nav = run[NAVIGATION]
-            shown = nav.t >= end
-            north.plot(nav.t[shown], nav["pos"][shown, 0], color=_colour(i), ls="--", lw=1.4)
-            surge.plot(nav.t[shown], nav["nu"][shown, 0], color=_colour(i), ls="--", lw=1.4)
-            _, a, b = np.intersect1d(plant.log_time, nav.log_time, return_indices=True)
-            error.plot(nav.t[b], np.linalg.norm(nav["pos"][b] - plant["pos"][a], axis=1), color=_colour(i),
-                       ls="--", lw=1.0)
-    north.set_ylabel(f"N (m), last {ZOOM_S:g} s")
-    surge.set_ylabel(f"u (m/s), last {ZOOM_S:g} s")
+        keep, kept, held = plant.t >= end, measured.t >= end, state.t >= end
+        for ax, true, seen, used in ((north, plant["pos"][:, 0], measured["pos"][:, 0], law_pos[:, 0]),
+                                     (surge, plant["nu"][:, 0], measured["nu"][:, 0], law_nu[:, 0]),
+                                     (roll_axis, plant["euler"][:, 0], roll(measured["quat"]), roll(law_quat)),
+                                     (rate, plant["nu"][:, 5], measured["nu"][:, 5], law_nu[:, 5])):
+            ax.plot(plant.t[keep], true[keep], color="k", lw=1.2)
+            ax.step(measured.t[kept], seen[kept], where="post", color=_colour(i), lw=1.0, alpha=0.8)
+            ax.plot(state.t[held], used[held], color=_colour(i), ls="--", lw=1.4)
+        for table, pos, quat, style in ((measured, measured["pos"], measured["quat"], {"lw": 0.6, "alpha": 0.6}),
+                                        (state, law_pos, law_quat, {"ls": "--", "lw": 1.0})):
+            a, b = _on_truth(plant, table)
+            error.plot(table.t[b], np.linalg.norm(pos[b] - plant["pos"][a], axis=1), color=_colour(i), **style)
+            attitude_error.plot(table.t[b], attitude_error_angles(quat[b], plant["quat"][a]), color=_colour(i),
+                                **style)
+    for ax, label in ((north, "N (m)"), (surge, "u (m/s)"), (roll_axis, "roll φ (rad)"), (rate, "yaw rate r (rad/s)")):
+        ax.set_ylabel(f"{label}, last {ZOOM_S:g} s")
     error.set_ylabel("‖p − p_true‖ (m)")
-    error.set_yscale("log")
+    attitude_error.set_ylabel("angle between q and q_true (rad)")
+    for ax in (error, attitude_error):
+        ax.set_yscale("log")
+        ax.set_xlabel(TIME_LABEL)
+    for ax in axes.flat:
+        ax.grid(True, alpha=0.3)
     _legend(fig, runs, (("truth", {"color": "k", "lw": 1.2}), ("measured (held)", {"lw": 1.0}),
-                        ("navigation filter", {"ls": "--", "lw": 1.4})))
+                        ("what the law used (navigation / attitude filter)", {"ls": "--", "lw": 1.4})))
 
 
 def _disturbance(fig: Figure, runs: list[LoggedRun]) -> None:
@@ -57,7 +85,7 @@ def _disturbance(fig: Figure, runs: list[LoggedRun]) -> None:
                 ax.plot(truth.time, truth.a_hat[:, k - estimated], color=_colour(i), lw=1.6)
     for ax, axis in zip(axes, "NED"):
         ax.set_ylabel(f"force {axis} (N)")
-    _legend(fig, runs, (("true current drag R[D(ν)ν − D(ν_r)ν_r]", {"color": "k", "lw": 0.8}),
+    _legend(fig, runs, (("true current drag R[D(ν)ν − D(ν_rel)ν_rel]", {"color": "k", "lw": 0.8}),
                         ("estimate d̂", {"lw": 1.6})))
 
 
@@ -105,8 +133,8 @@ def _extended(run) -> bool:
 
 # (figure, which runs it applies to)
 FIGURES = (
-    (FigureSpec("true_vs_measured", "True against measured and filtered state: N, u and the position error",
-                (PLANT, MEASURED), _true_vs_measured, TALL), _imperfect),
+    (FigureSpec("true_vs_measured", "True against measured and filtered state: N, u, roll, yaw rate and the errors "
+                "against the truth", (PLANT, MEASURED, STATE), _true_vs_measured, (14.0, 9.0)), _imperfect),
     (FigureSpec("disturbance", "Disturbance estimate d̂ against the true current drag (NED)", (PLANT, STATE),
                 _disturbance, TALL), _with_disturbance),
     (FigureSpec("estimate_bounds", "Every parameter estimate with its bounds and the truth", (STATE,), _bounds,
