@@ -172,7 +172,7 @@ def test_the_disturbance_figure_plots_the_estimate_against_the_current_drag_the_
 
 def test_the_bounds_figure_plots_each_estimate_its_truth_and_its_bounds(run):
     state, scenario = run[STATE], run.scenario
-    lower, upper = scenario.controller.bounds(scenario.plant.value("W"))
+    lower, upper = scenario.controller.bounds()
     truths = water_figures.water.truths(scenario)
     names = water_figures.water.parameter_names(scenario)
     axes = drawn("estimate_bounds", run).axes
