@@ -50,6 +50,18 @@ EXTENDED = "current_spiral_extended"
     ("[navigation]\ncurrent_noise = [0.01, 0.01]\n", r"\[navigation\] current_noise: expected a number or expected a "
      r"list of 3 numbers, not 2"),
     ("[navigation]\ncurrent_noise = [0.01, 0.0, 0.01]\n", r"\[navigation\] current_noise: 0.0 is out of range, must be > 0"),
+    ("[sensors.position]\nlatency = -0.1\n", r"\[sensors.position\] latency: -0.1 is out of range, must be >= 0"),
+    ("[sensors.angular_rate]\nlatency = -0.02\n", r"\[sensors.angular_rate\] latency: -0.02 is out of range"),
+    ("[controller]\nlaw = 'known'\ndead_zone = 0.1\n", r"\[controller\] dead_zone: the known law adapts nothing"),
+    ("[controller]\nlaw = 'known'\nleakage = 0.1\n", r"\[controller\] leakage: the known law adapts nothing"),
+    ("[controller]\nleakage = -1.0\n", r"\[controller\] leakage: -1.0 is out of range, must be >= 0"),
+    ("[controller]\nprojection = true\na_min = [5.0, " + "0.0, " * 17 + "]\na_max = [1.0, " + "1e4, " * 17 + "]\n",
+     r"\[controller\] a_min: element 0 \(5.0\) exceeds a_max \(1.0\)"),
+    ("[controller]\nprojection = true\na_max = [1.0, 1.0]\n",
+     r"\[controller\] a_max: expected 18 values, one per parameter .* got 2"),
+    ("[controller]\nrestoring = true\ndisturbance = true\nprojection = true\na_min = [" + "0.0, " * 18 + "]\n",
+     r"\[controller\] a_min: expected 22 values, one per parameter .* got 18"),
+    ("[sensors.velocity]\nrate = 1000\n", r"\[sensors.velocity\] rate: 1000.0 Hz is not a whole number of \[run\] dt"),
 ])
 def test_bad_real_water_input_names_the_key(tmp_path, text, message):
     path = tmp_path / "bad.toml"

@@ -1,7 +1,7 @@
 """Real water's terms against independent references (README "Real water", docs/CONTROL.md "Extensions"):
 the earth-fixed disturbance columns against R(q), the BGF prediction with all 22 columns on the FMU,
-BGF's dead zone and leakage against the closed form of one step, the refusals at load, and the
-ArduSub profile streaming the measurement."""
+BGF's dead zone and leakage against the closed form of one step, and the ArduSub profile streaming
+the measurement (the refusals at load: tests/test_real_water.py's table)."""
 
 import math
 import socket
@@ -21,7 +21,7 @@ from uuv.cli.plugins import simulate
 from uuv.core.quaternion import Rquat
 from uuv.core.sensors import sensors_from
 from uuv.runlog.writer import RunLog
-from uuv.scenario import ScenarioError, load_scenario
+from uuv.scenario import load_scenario
 
 PAPER_PARAMETERS = np.array(PAPER_INERTIA + PAPER_LINEAR_DRAG + PAPER_QUADRATIC_DRAG)
 E = np.eye(3)  # e_N, e_E, e_D
@@ -163,29 +163,7 @@ def test_bgf_leakage_pulls_toward_a_hat0_at_sigma_P_with_no_excitation():
     assert ratio < 0.99  # a visible pull in one step
 
 
-# -- 4. refusals at load -------------------------------------------------------------------------------
-@pytest.mark.parametrize("text, message", [
-    ("[sensors.position]\nlatency = -0.1\n", r"\[sensors.position\] latency: -0.1 is out of range, must be >= 0"),
-    ("[sensors.angular_rate]\nlatency = -0.02\n", r"\[sensors.angular_rate\] latency: -0.02 is out of range"),
-    ("[controller]\nlaw = 'known'\ndead_zone = 0.1\n", r"\[controller\] dead_zone: the known law adapts nothing"),
-    ("[controller]\nlaw = 'known'\nleakage = 0.1\n", r"\[controller\] leakage: the known law adapts nothing"),
-    ("[controller]\nleakage = -1.0\n", r"\[controller\] leakage: -1.0 is out of range, must be >= 0"),
-    ("[controller]\nprojection = true\na_min = [5.0, " + "0.0, " * 17 + "]\na_max = [1.0, " + "1e4, " * 17 + "]\n",
-     r"\[controller\] a_min: element 0 \(5.0\) exceeds a_max \(1.0\)"),
-    ("[controller]\nprojection = true\na_max = [1.0, 1.0]\n",
-     r"\[controller\] a_max: expected 18 values, one per parameter .* got 2"),
-    ("[controller]\nrestoring = true\ndisturbance = true\nprojection = true\na_min = [" + "0.0, " * 18 + "]\n",
-     r"\[controller\] a_min: expected 22 values, one per parameter .* got 18"),
-    ("[sensors.velocity]\nrate = 1000\n", r"\[sensors.velocity\] rate: 1000.0 Hz is not a whole number of \[run\] dt"),
-])
-def test_more_bad_real_water_input_names_the_key(tmp_path, text, message):
-    path = tmp_path / "bad.toml"
-    path.write_text(text)
-    with pytest.raises(ScenarioError, match=message):
-        load_scenario(path)
-
-
-# -- 5. the ArduSub profile streams the measurement ------------------------------------------------------
+# -- 4. the ArduSub profile streams the measurement ------------------------------------------------------
 ATTITUDE, POSITION = mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 
