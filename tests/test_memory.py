@@ -27,13 +27,23 @@ from uuv.runlog.reader import read_run
 from uuv.runlog.writer import IDLE_MAX_QUEUE
 
 WARM_S, LATE_S, DURATION_S = 8.0, 34.0, 40.0  # 4000 steps at dt = 10 ms
-HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is 4 x the median of its 4 increments
+HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is their Theil-Sen slope (`growth`)
 # From WARM_S to LATE_S; before: see the docstring. With coverage measuring the children
 # (`pytest --cov`) the new code grew x1.0032-1.0060 (controller) and up to x1.0082 (bridge), x1.0006-1.0015 and
 # x1.0015-1.0024 without; the old code's controller x1.022-1.115 fails either way. A leak grows every
 # increment alike; one jump (an arena of Python's allocator, ~1 MB once: the bridge's 49.34 -> 49.98 MB,
-# x1.013, in one full suite of three, x1.0017-1.0019 in seven runs alone) moves one increment only.
+# x1.013, in one full suite of three, x1.0017-1.0019 in seven runs alone) moves one increment only, and
+# the allocator's ups and downs (the controller's 70.75 -> 70.69 -> 71.19 -> 70.72 -> 71.24 MB in one full suite:
+# x1.0125 as 4 x the median increment, x1.0042 as the slope) move few of the ten slopes between pairs of reads.
 BOUNDS = {"controller": 1.01, "bridge": 1.012}
+
+
+def growth(kb: list) -> float:
+    """RSS at the last read over the first, of a straight line through the reads: (HOLDS - 1) times the
+    median slope between every pair of them (Theil-Sen), over the first read. A leak moves every slope."""
+    n = len(kb)
+    slopes = [(kb[j] - kb[i]) / (j - i) for i in range(n) for j in range(i + 1, n)]
+    return 1 + (n - 1) * float(np.median(slopes)) / kb[0]
 
 
 def _rss(pid):
@@ -41,6 +51,14 @@ def _rss(pid):
         return rss_kb(pid)
     except (OSError, AssertionError):  # ended: no /proc entry, or a zombie's without VmRSS
         return None
+
+
+def test_the_growth_sees_a_leak_not_the_allocators_ups_and_downs():
+    """A steady leak of 0.5 MB between reads reads as its whole 2 MB; the series that failed a full suite
+    as 4 x the median increment (x1.0125) reads within the controller's bound."""
+    assert growth([1000.0, 1500.0, 2000.0, 2500.0, 3000.0]) == pytest.approx(3.0)
+    assert growth([70.75, 70.69, 71.19, 70.72, 71.24]) < BOUNDS["controller"]
+    assert growth([70.75, 70.69, 71.19, 71.72, 72.24]) > BOUNDS["controller"]  # the same, then growing
 
 
 @pytest.mark.slow
@@ -58,7 +76,7 @@ def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
     assert None not in [kb for values in series.values() for kb in values], f"a process ended early: {series}"
     assert run.wait(300) == (0, 0)
     relays[0].stop()
-    ratios = {who: 1 + (HOLDS - 1) * float(np.median(np.diff(kb))) / kb[0] for who, kb in series.items()}
+    ratios = {who: growth(kb) for who, kb in series.items()}
     backlog = {who: int(read_run(tmp_path / f"{who}.mcap").metadata["log_stats"]["max_backlog"]) for who in pids}
     print(f"\nRSS from {WARM_S:g} s to {LATE_S:g} s of {DURATION_S:g} s: " + ", ".join(
         f"{who} {' -> '.join(f'{kb / 1024:.2f}' for kb in series[who])} MB (x{ratios[who]:.4f}, max backlog "
