@@ -23,3 +23,15 @@ def test_a_failed_mavlink_run_is_one_line_naming_its_logs(tmp_path):
     scenario = load_scenario("paper_bgf", {"run.duration": 0.2, "plant.max_step": 1e-10})  # the plant refuses
     with pytest.raises(UserError, match=r"the MAVLink run \(lean wire, logs in .*\) failed"):
         _mavlink_runs(scenario, tmp_path, repeats=1, wires=("lean",))
+
+
+def test_the_repeated_batch_figure_still_flies_what_runs_alone_fly(capsys):
+    """`uuv bench`'s batched figure, flown `repeats` times (its cheapest kept, as the bench's other figures
+    keep their best), still comes from batched trajectories equal to those flown alone, and its x real time
+    is the run-step's cost against dt (no timing asserted)."""
+    pytest.importorskip("numba")
+    from uuv.sweep.bench import bench_batch
+    figures = bench_batch(runs=2, duration=0.5, scenarios=("paper_bgf",), seconds=0.05, repeats=3)["paper_bgf"]
+    assert figures["identical"] and figures["us_batched"] > 0
+    assert figures["real_time_per_core"] == pytest.approx(0.01 * 1e6 / figures["us_batched"])
+    assert "trajectories identical" in capsys.readouterr().out

@@ -197,5 +197,5 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
 
     from uuv.sweep.bench import bench_batch  # the batched runner's own benchmark, one scenario of it
     print("  batched, per run-step (uuv bench batch, paper_bgf):")
-    figures["batch"] = bench_batch(runs=4, duration=10.0, scenarios=("paper_bgf",), seconds=seconds)
+    figures["batch"] = bench_batch(runs=4, duration=10.0, scenarios=("paper_bgf",), seconds=seconds, repeats=repeats)
     return figures

@@ -7,6 +7,7 @@ workers - the runs' own wall times) / runs -- task dispatch, pickling, the first
 worker, and the client writing parts.
 """
 
+import math
 import os
 import tempfile
 import time
@@ -50,12 +51,14 @@ BATCH_SCENARIOS = ("paper_teb", "paper_bgf", "current_spiral_extended")
 
 
 def bench_batch(runs: int = 8, duration: float = 20.0, scenarios=BATCH_SCENARIOS, seconds: float = 0.5,
-                overrides=None) -> dict:
+                overrides=None, repeats: int = 1) -> dict:
     """CPU microseconds per run-step (the loops' process time, so other jobs on the machine count
     less than in wall time) of `runs` runs of each scenario with kernel = "fast": flown one by one
     with `simulate`, then all at once with the batched runner; the x real time per core that makes;
     and the floor, the FMU's own C step at h = 10 ms (from long steps, where the call costs nothing).
-    `overrides`: scenario keys set in every run (e.g. {"controller.gain_check_every": 10})."""
+    `overrides`: scenario keys set in every run (e.g. {"controller.gain_check_every": 10}). `repeats`: the
+    batch flown that many times, the cheapest kept, as `uuv bench` keeps its best of each figure (a batch of 4
+    runs x 10 s is 40 ms of CPU: one read of it varied 10.8-17.7 us a run-step on a noisy host)."""
     from uuv.cli.plugins import simulate, simulate_batch
     from uuv.scenario import load_scenario
     figures = {}
@@ -65,7 +68,8 @@ def bench_batch(runs: int = 8, duration: float = 20.0, scenarios=BATCH_SCENARIOS
                                        "current.seed": i + 1, **(overrides or {})}) for i in range(runs)]
         simulate_batch(loaded[:1], duration=0.1)  # the compiled code loaded before the clock starts
         alone = [simulate(s) for s in loaded]
-        batched = simulate_batch(loaded)
+        batched = min((simulate_batch(loaded) for _ in range(repeats)),
+                      key=lambda flown: sum(getattr(r, "cpu_s", math.inf) for r in flown))
         failed = [r for r in batched if isinstance(r, Exception)]
         if failed:
             raise RuntimeError(f"{name}: a batched run failed: {failed[0]}")

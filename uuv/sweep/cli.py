@@ -37,7 +37,7 @@ def _bench_sweep(args) -> int:
 
 def _bench_batch(args) -> int:
     from .bench import bench_batch
-    bench_batch(runs=args.runs, duration=args.duration)
+    bench_batch(runs=args.runs, duration=args.duration, repeats=args.repeats)
     return 0
 
 
@@ -82,4 +82,6 @@ def add_bench(bench) -> None:
     b.add_argument("--runs", type=checks.count, default=8, help="runs per scenario (default: %(default)s)")
     b.add_argument("--duration", type=checks.duration, default=20.0, help="seconds of reference per run (default: "
                    "%(default)s)")
+    b.add_argument("--repeats", type=checks.count, default=1, help="fly each batch this many times and keep the "
+                   "cheapest (default: %(default)s)")
     b.set_defaults(run=_bench_batch)
