@@ -30,6 +30,7 @@ from .fast import (
     F_LAMBDA0,
     F_LAMBDAF,
     F_LEAKAGE,
+    F_NAV_B0,
     F_NAV_DL,
     F_NAV_DQ,
     F_NAV_IC,
@@ -505,7 +506,8 @@ def kalman_correct(P, offset, variance, innovation, correction):
 @jit
 def _nav_correct(ci, cf, st, P, history, z, offset, variance, lag):
     """NavigationFilter._correct for H selecting x[offset:offset + 3]."""
-    x = st[S_NAV_X:S_NAV_X + 9]
+    nx = P.shape[0]
+    x = st[S_NAV_X:S_NAV_X + nx]
     count, head, cap = int(st[S_HIST_COUNT]), int(st[S_HIST_HEAD]), history.shape[0]
     past = x.copy()
     if 0 < lag <= count:
@@ -513,13 +515,13 @@ def _nav_correct(ci, cf, st, P, history, z, offset, variance, lag):
     innovation = np.empty(3)
     for a in range(3):
         innovation[a] = z[a] - past[offset + a]
-    correction = np.empty(9)
+    correction = np.empty(nx)
     kalman_correct(P, offset, variance, innovation, correction)
-    for i in range(9):
+    for i in range(nx):
         x[i] = x[i] + correction[i]
     for m in range(count):
         row = (head - 1 - m) % cap
-        for i in range(9):
+        for i in range(nx):
             history[row, i] = history[row, i] + correction[i]
 
 
@@ -628,20 +630,24 @@ def attitude_filter(ci, cf, st, P, history, h, quat, rates, quat_in):
 @jit
 def navigation(ci, cf, st, P, history, h, pos, quat, nu, pos_law, nu_law, quat_in):
     """NavigationFilter.update: the filtered position and velocity for the law (into pos_law, nu_law);
-    with the attitude prediction, quat carried to the present in place."""
+    with the attitude prediction, quat carried to the present in place. P's size is the filter's
+    states: 9 (p, v, c), 12 with the acceleration bias b."""
     if ci[I_NAV_ATTITUDE]:
         present_attitude(cf, st, h, quat, nu, quat_in)
-    x = st[S_NAV_X:S_NAV_X + 9]
+    nx = P.shape[0]
+    x = st[S_NAV_X:S_NAV_X + nx]
     if st[S_NAV_STARTED] == 0.0:
         st[S_NAV_STARTED] = 1.0
         for i in range(3):
             x[i], x[3 + i], x[6 + i] = pos[i], nu[i], 0.0
-        for i in range(9):
-            for j in range(9):
+        for i in range(nx):
+            for j in range(nx):
                 P[i, j] = 0.0
         ic = cf[F_NAV_IC]
         for i in range(3):
             P[i, i], P[3 + i, 3 + i], P[6 + i, 6 + i] = cf[F_NAV_RP], cf[F_NAV_RV], ic ** 2
+        for i in range(9, nx):
+            x[i], P[i, i] = 0.0, cf[F_NAV_B0] ** 2
     else:
         # _predict, with the attitude, rates and wrench held over the period
         lq, lw = st[S_NAV_LAST_Q:S_NAV_LAST_Q + 4], st[S_NAV_LAST_W:S_NAV_LAST_W + 3]
@@ -662,25 +668,27 @@ def navigation(ci, cf, st, P, history, h, pos, quat, nu, pos_law, nu_law, quat_i
         S[0, 0], S[0, 1], S[0, 2] = 0.0, -lw[2], lw[1]
         S[1, 0], S[1, 1], S[1, 2] = lw[2], 0.0, -lw[0]
         S[2, 0], S[2, 1], S[2, 2] = -lw[1], lw[0], 0.0
-        F = np.zeros((9, 9))
-        for i in range(9):
+        F = np.zeros((nx, nx))
+        for i in range(nx):
             F[i, i] = 1.0
         for i in range(3):
             for j in range(3):
                 F[i, 3 + j] = h * R_step[i, j]
                 F[3 + i, 3 + j] -= h * (S[i, j] * M[j] + (drag[i] if i == j else 0.0)) / M[i]
                 F[3 + i, 6 + j] = h * (drag[i] / M[i]) * R[j, i]
-        x_new = np.empty(9)
-        for i in range(9):
+            if nx > 9:
+                F[3 + i, 9 + i] = h  # v_dot += b
+        x_new = np.empty(nx)
+        for i in range(nx):
             v = 0.0
-            for j in range(9):
+            for j in range(nx):
                 v += F[i, j] * x[j]
             x_new[i] = v
         x[:] = x_new
         tau = st[S_TAU:S_TAU + 3]
         for i in range(3):
             x[3 + i] += h * tau[i] / M[i]
-        propagate_covariance(F, P, h, cf[F_NAV_Q:F_NAV_Q + 9])
+        propagate_covariance(F, P, h, cf[F_NAV_Q:F_NAV_Q + nx])
         lp, lv = st[S_NAV_LAST_POS:S_NAV_LAST_POS + 3], st[S_NAV_LAST_V:S_NAV_LAST_V + 3]
         if pos[0] != lp[0] or pos[1] != lp[1] or pos[2] != lp[2]:
             _nav_correct(ci, cf, st, P, history, pos, 0, cf[F_NAV_RP], ci[I_LAG_P])

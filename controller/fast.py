@@ -44,10 +44,11 @@ LAW_KNOWN, LAW_TEB, LAW_BGF = 0, 1, 2
 F_LAMBDA, F_KD, F_TAUMAX = 0, 7, 13  # 7, 6, 6 values
 F_XM, F_YM, F_AOMEGA, F_AVZ, F_B, F_STATION = 19, 20, 21, 22, 23, 24  # station: x y z yaw (4)
 F_RATE, F_SLOW, F_SPEED, F_HYST, F_GAMMA, F_LAMBDA0, F_K0, F_LAMBDAF, F_DEADZONE, F_LEAKAGE = range(28, 38)
-F_NAV_M, F_NAV_DL, F_NAV_DQ, F_NAV_Q, F_NAV_RP, F_NAV_RV, F_NAV_IC, F_NAV_LQ = 38, 41, 44, 47, 56, 57, 58, 59
-F_ATT_QW, F_ATT_QB, F_ATT_R, F_ATT_B0 = 60, 61, 62, 63  # the attitude filter's q_w, q_b, sigma_q^2, sigma_b(0)
-F_FORWARD, F_REVERSE, F_DEADBAND = 64, 65, 66  # the thrust curve's (thruster mode)
-N_CF = 67
+F_NAV_M, F_NAV_DL, F_NAV_DQ, F_NAV_Q, F_NAV_RP, F_NAV_RV, F_NAV_IC, F_NAV_LQ = 38, 41, 44, 47, 59, 60, 61, 62
+F_NAV_B0 = 63  # sigma_b(0) of the acceleration bias; F_NAV_Q: diag Q of p, v, c, b (12, b's used when on)
+F_ATT_QW, F_ATT_QB, F_ATT_R, F_ATT_B0 = 64, 65, 66, 67  # the attitude filter's q_w, q_b, sigma_q^2, sigma_b(0)
+F_FORWARD, F_REVERSE, F_DEADBAND = 68, 69, 70  # the thrust curve's (thruster mode)
+N_CF = 71
 
 # --- the allocation's table (thruster mode; float64, a row per thruster): its B_W^+ row and B column, and
 # the last step's allocation (allocation.Allocated: f, f_sat, c) ------------------------------------------
@@ -57,11 +58,11 @@ N_A = 15
 # --- scalar and small-vector state (st: float64) ------------------------------------------------------
 S_SIGMA, S_SIGMA_DOT, S_SIGMA_DDOT, S_TARGET, S_SIGN, S_FILTERS_STARTED, S_GAIN, S_FORGET = range(8)
 S_TAU, S_Y, S_NU_PREV, S_NU_F = 8, 14, 20, 26  # 6 each
-S_NAV_STARTED, S_NAV_X, S_NAV_LAST_POS, S_NAV_LAST_V, S_NAV_LAST_Q, S_NAV_LAST_W = 32, 33, 42, 45, 48, 52
-S_HIST_COUNT, S_HIST_HEAD, S_NAV_RAW_Q, S_NAV_AGE = 55, 56, 57, 61  # raw q: 4 values
-S_ATT_STARTED, S_ATT_Q, S_ATT_B, S_ATT_RAW, S_ATT_COUNT, S_ATT_HEAD = 62, 63, 67, 70, 74, 75  # q_hat 4, b_hat 3, raw 4
-S_UNCHECKED = 76  # BGF: steps since ||P||_F was last measured
-N_ST = 77
+S_NAV_STARTED, S_NAV_X, S_NAV_LAST_POS, S_NAV_LAST_V, S_NAV_LAST_Q, S_NAV_LAST_W = 32, 33, 45, 48, 51, 55
+S_HIST_COUNT, S_HIST_HEAD, S_NAV_RAW_Q, S_NAV_AGE = 58, 59, 60, 64  # x: p v c (b) in 12; raw q: 4 values
+S_ATT_STARTED, S_ATT_Q, S_ATT_B, S_ATT_RAW, S_ATT_COUNT, S_ATT_HEAD = 65, 66, 70, 73, 77, 78  # q_hat 4, b_hat 3, raw 4
+S_UNCHECKED = 79  # BGF: steps since ||P||_F was last measured
+N_ST = 80
 
 # --- one step's output row: the fields of ControllerState in order (-1: scalar; 0: n values) -----------
 ROW_FIELDS = (("time", -1), ("sigma", -1), ("sigma_dot", -1), ("sigma_ddot", -1), ("margin", -1),
@@ -225,15 +226,15 @@ class FastLaw:
             ci[I_CHECK_EVERY] = estimate.check_every
             self.P_inverse[:] = estimate.P_inverse
         nav = controller.navigation
-        hist = 1
+        hist, nav_states = 1, 9
         if nav is not None:
             ci[I_NAV] = 1
             ci[I_LAG_P], ci[I_LAG_V] = nav.lag_position, nav.lag_velocity
-            hist = nav.history.maxlen
+            hist, nav_states = nav.history.maxlen, nav.n_states
             cf[F_NAV_M:F_NAV_M + 3], cf[F_NAV_DL:F_NAV_DL + 3], cf[F_NAV_DQ:F_NAV_DQ + 3] = nav.M, nav.Dl, nav.Dq
-            cf[F_NAV_Q:F_NAV_Q + 9] = np.diag(nav.Q)
+            cf[F_NAV_Q:F_NAV_Q + nav_states] = np.diag(nav.Q)
             cf[F_NAV_RP], cf[F_NAV_RV] = nav.R_position[0, 0], nav.R_velocity[0, 0]
-            cf[F_NAV_IC] = nav.initial_current_sigma
+            cf[F_NAV_IC], cf[F_NAV_B0] = nav.initial_current_sigma, nav.initial_bias_sigma
             ci[I_NAV_ATTITUDE] = nav.attitude_latency is not None
             ci[I_VERTICAL_WATER] = nav.vertical_current
             ci[I_NAV_MIDPOINT] = nav.midpoint
@@ -257,8 +258,8 @@ class FastLaw:
         self.ci, self.cf, self.st = ci, cf, st
         self.W_velocity = np.zeros((6, n))
         self.Y_velocity = np.zeros((6, n))
-        self.nav_P = np.zeros((9, 9))
-        self.history = np.zeros((hist, 9))
+        self.nav_P = np.zeros((nav_states, nav_states))  # its size tells the kernel the filter's states
+        self.history = np.zeros((hist, nav_states))
         self.att_P = np.zeros((6, 6))
         self.att_history = np.zeros((att_hist, 4))
         self.row = np.zeros(row_length(n))
@@ -330,7 +331,7 @@ class FastLaw:
         if nav is not None:
             st[S_NAV_STARTED] = nav.x is not None
             if nav.x is not None:
-                st[S_NAV_X:S_NAV_X + 9] = nav.x
+                st[S_NAV_X:S_NAV_X + nav.n_states] = nav.x
                 self.nav_P[:] = nav.P
                 pos, v, quat, omega = nav._last
                 st[S_NAV_LAST_POS:S_NAV_LAST_POS + 3], st[S_NAV_LAST_V:S_NAV_LAST_V + 3] = pos, v

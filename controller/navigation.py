@@ -19,6 +19,14 @@ centre sits V h / 2 off the circle's, and between fixes the estimate drifts outw
 sideways and 0.006 m behind, current_spiral_extended). The midpoint's error is the chord's length only,
 (omega h)^2 / 24 of the step.
 
+With `acceleration_bias` the state grows by b, a body-frame acceleration bias, a random walk
+(`acceleration_bias_noise`): v_dot = M^-1 (...) + b, b_dot = w_b, x = [p; v; c; b], F[v, b] = h I.
+Why: with a nominal M, D off the plant's, the model's v_dot errs steadily at steady speed (x0.8 at 4
+m/s: a 1.9-kN surge drag taken as 0.8 of itself, ~2 m/s2), and the filter's v follows its model
+between fixes, biased by it; process noise only weighs the model less. b takes up that steady error
+from the DVL's innovations, as c takes up the current's drag; it stays in the body, where c turns
+with the heading, so a turning path tells the two apart.
+
 The law's relative drag subtracts nu_c = [R^T c; 0] (`water`); with `vertical_current = false` only the
 horizontal current, c = (c_N, c_E, 0): an ocean current is horizontal, and c_D is where this filter puts
 the steady vertical force its model leaves out, W - B above all (0.1 m/s of vertical current holds 20
@@ -48,10 +56,7 @@ import numpy as np
 from uuv.core.quaternion import Rquat, Smtrx, rotated
 
 _I3 = np.eye(3)
-_ZERO3 = np.zeros((3, 3))
-H_POSITION = np.hstack((_I3, _ZERO3, _ZERO3))
-H_VELOCITY = np.hstack((_ZERO3, _I3, _ZERO3))
-N_STATES = 9
+N_STATES = 9  # p, v, c; with `acceleration_bias` 12: b too
 _ZERO_RATES = np.zeros(3)
 SIGMA_FLOOR = 1e-6  # a perfect sensor still gets a (tiny) R: the gain stays finite
 
@@ -63,13 +68,18 @@ class NavigationFilter:
         self.M = np.array(config.inertia, dtype=float)
         self.Dl = np.array(config.linear_drag, dtype=float)
         self.Dq = np.array(config.quadratic_drag, dtype=float)
+        self.acceleration_bias = config.acceleration_bias
+        self.n_states = N_STATES + 3 * self.acceleration_bias
+        self.H_position, self.H_velocity = (np.eye(3, self.n_states, k) for k in (0, 3))
         self.Q = np.diag(np.concatenate(([config.position_noise ** 2] * 3, [config.acceleration_noise ** 2] * 3,
-                                         np.broadcast_to(config.current_noise, 3) ** 2)))
+                                         np.broadcast_to(config.current_noise, 3) ** 2,
+                                         [config.acceleration_bias_noise ** 2] * (3 * self.acceleration_bias))))
         self.R_position = max(sensors.position.sigma, SIGMA_FLOOR) ** 2 * _I3
         self.R_velocity = max(sensors.velocity.sigma, SIGMA_FLOOR) ** 2 * _I3
         self.lag_position = round(sensors.position.latency / dt)
         self.lag_velocity = round(sensors.velocity.latency / dt)
         self.initial_current_sigma = config.initial_current
+        self.initial_bias_sigma = config.initial_acceleration_bias
         self.vertical_current = config.vertical_current
         self.midpoint = config.position_step == "midpoint"
         self.attitude_latency = sensors.attitude.latency if config.attitude_prediction else None
@@ -88,15 +98,16 @@ class NavigationFilter:
         if self.attitude_latency is not None:
             quat = self._present_attitude(h, quat, omega, quat if quat_given is None else quat_given)
         if self.x is None:  # the first fix: start there, as sure as the sensors are
-            self.x = np.concatenate((pos, v_raw, np.zeros(3)))
+            self.x = np.concatenate((pos, v_raw, np.zeros(self.n_states - 6)))
             self.P = np.diag(np.concatenate((np.diag(self.R_position), np.diag(self.R_velocity),
-                                             [self.initial_current_sigma ** 2] * 3)))
+                                             [self.initial_current_sigma ** 2] * 3,
+                                             [self.initial_bias_sigma ** 2] * (self.n_states - N_STATES))))
         else:
             self._predict(h, tau_applied)
             if not np.array_equal(pos, self._last[0]):
-                self._correct(pos, H_POSITION, self.R_position, self.lag_position)
+                self._correct(pos, self.H_position, self.R_position, self.lag_position)
             if not np.array_equal(v_raw, self._last[1]):
-                self._correct(v_raw, H_VELOCITY, self.R_velocity, self.lag_velocity)
+                self._correct(v_raw, self.H_velocity, self.R_velocity, self.lag_velocity)
         self._last = (np.array(pos), np.array(v_raw), np.array(quat), np.array(omega))
         self.history.append(self.x.copy())
         return self.x[:3].copy(), quat, np.concatenate((self.x[3:6], omega))
@@ -118,22 +129,29 @@ class NavigationFilter:
     @property
     def current(self) -> np.ndarray:
         """c, the estimated ocean current (NED, m/s)."""
-        return self.x[6:].copy()
+        return self.x[6:9].copy()
+
+    @property
+    def bias(self) -> np.ndarray:
+        """b, the estimated acceleration bias (body, m/s2): zeros without `acceleration_bias`."""
+        return self.x[9:].copy() if self.acceleration_bias else np.zeros(3)
 
     def water(self, quat) -> np.ndarray:
         """nu_c = [R(q)^T c; 0], the estimated current in the body (the law's relative drag); without
         `vertical_current` c = (c_N, c_E, 0)."""
-        c = self.x[6:] if self.vertical_current else np.array([self.x[6], self.x[7], 0.0])
+        c = self.x[6:9] if self.vertical_current else np.array([self.x[6], self.x[7], 0.0])
         return np.concatenate((Rquat(quat).T @ c, _ZERO_RATES))
 
     def _predict(self, h: float, tau_applied) -> None:
         _, _, quat, omega = self._last  # held over the period, as the wrench was
         v, R = self.x[3:6], Rquat(quat)
-        drag = self.Dl + self.Dq * np.abs(v - R.T @ self.x[6:])  # D at the estimated relative velocity
-        F = np.eye(N_STATES)
+        drag = self.Dl + self.Dq * np.abs(v - R.T @ self.x[6:9])  # D at the estimated relative velocity
+        F = np.eye(self.n_states)
         F[:3, 3:6] = h * (Rquat(rotated(quat, 0.5 * h * np.asarray(omega, dtype=float))) if self.midpoint else R)
         F[3:6, 3:6] -= h * (Smtrx(omega) * self.M + np.diag(drag)) / self.M[:, None]
-        F[3:6, 6:] = h * (drag / self.M)[:, None] * R.T
+        F[3:6, 6:9] = h * (drag / self.M)[:, None] * R.T
+        if self.acceleration_bias:
+            F[3:6, 9:] = h * _I3  # v_dot += b
         self.x = F @ self.x
         self.x[3:6] += h * np.asarray(tau_applied[:3]) / self.M
         self.P = F @ self.P @ F.T + h * self.Q
@@ -146,5 +164,5 @@ class NavigationFilter:
         self.x = self.x + correction
         for i in range(len(self.history)):
             self.history[i] = self.history[i] + correction
-        IKH = np.eye(N_STATES) - K @ H
+        IKH = np.eye(self.n_states) - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T  # Joseph form: stays symmetric positive definite

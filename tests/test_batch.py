@@ -21,7 +21,7 @@ pytest.importorskip("numba")
 
 # Varied on purpose: two laws, 18 and 23 parameters, scaling (runs of different lengths), two dt,
 # perfect and imperfect sensors, constant and varying currents, the navigation filter, the attitude filter
-# (as shipped) and the attitude prediction in its place.
+# (as shipped) and the attitude prediction in its place, the filter's acceleration bias (12 states beside 9).
 VARIED = [
     ("paper_bgf", {"run.duration": 4.0}),
     ("paper_teb", {"run.duration": 4.0, "run.dt": 0.02}),
@@ -33,6 +33,7 @@ VARIED = [
                                  "navigation.attitude_prediction": True}),
     ("current_spiral_extended", {"run.duration": 4.0, "sensors.seed": 7, "current.seed": 8,
                                  "current.mean": [0.1, -0.3, 0.0], "controller.initial_estimate": 1.0}),
+    ("current_spiral_extended", {"run.duration": 4.0, "navigation.acceleration_bias": True}),
 ]
 
 

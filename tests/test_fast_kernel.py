@@ -318,6 +318,7 @@ VARIANTS = {
     "attitude_filter_alone": {"navigation.filter": False, "controller.relative_drag": False},
     "vertical_water": {"navigation.vertical_current": True},
     "euler_position_step": {"navigation.position_step": "euler", "navigation.current_noise": [0.01, 0.02, 0.003]},
+    "acceleration_bias": {"navigation.acceleration_bias": True},  # the filter's 12 states
     "bgf_checked_every_7": {"controller.gain_check_every": 7, "controller.projection": True,
                             "controller.a_max": [40.0] * 18},
     "extended_checked_every_10": {"controller.gain_check_every": 10},
@@ -327,7 +328,7 @@ VARIANTS = {
 }
 SCENARIO_OF = {"station_bgf_nav": "current_spiral_extended", "nav_attitude_prediction": "current_spiral_extended",
                "attitude_filter_alone": "current_spiral_extended", "vertical_water": "current_spiral_extended",
-               "euler_position_step": "current_spiral_extended",
+               "euler_position_step": "current_spiral_extended", "acceleration_bias": "current_spiral_extended",
                "thrusters": "bluerov2_heavy", "thrusters_weighted_scaled": "bluerov2_heavy",
                "extended_checked_every_10": "current_spiral_extended"}
 

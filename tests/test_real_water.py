@@ -46,6 +46,10 @@ EXTENDED = "current_spiral_extended"
     ("[sensors.position]\nsigam = 1\n", r"\[sensors.position\]: unknown key 'sigam' \(did you mean 'sigma'\?\)"),
     ("[sensors]\npositon = {sigma = 1}\n", r"\[sensors\]: unknown key 'positon' \(did you mean 'position'\?\)"),
     ("[navigation]\nfiltre = true\n", r"\[navigation\]: unknown key 'filtre' \(did you mean 'filter'\?\)"),
+    ("[navigation]\nacceleration_bias = true\n",
+     r"\[navigation\] acceleration_bias: a state of the navigation filter, which is off; set filter = true"),
+    ("[navigation]\nacceleration_bias_noise = 0.0\n",
+     r"\[navigation\] acceleration_bias_noise: 0.0 is out of range, must be > 0"),
     ("[navigation]\nposition_step = 'rk4'\n", r"\[navigation\] position_step: 'rk4' is not one of euler, midpoint"),
     ("[navigation]\ncurrent_noise = [0.01, 0.01]\n", r"\[navigation\] current_noise: expected a number or expected a "
      r"list of 3 numbers, not 2"),

@@ -339,6 +339,15 @@ class NavigationConfig:
                                 "(the attitude at its start) | midpoint (the attitude turned by omega h / 2: second "
                                 "order in the turn, no outward drift on a turning path) [ours]",
                                 choices=("euler", "midpoint"))
+    acceleration_bias: bool = _field(False, "estimate a body-frame acceleration bias b (a random walk) added to the "
+                                     "predicted v_dot: the nominal model's steady error, read from the DVL instead "
+                                     "of biasing v (needs filter = true) [ours]")
+    acceleration_bias_noise: float = _field(0.01, "random walk of b (m/s2/sqrt(s)) [ours: a model error that moves "
+                                            "with the speed through the water at the path's rates; against a DVL of "
+                                            "0.02 m/s at 5 Hz it gives b a bandwidth (q_b^2 / r_v)^(1/4) ~ 1 rad/s]",
+                                            gt=0.0)
+    initial_acceleration_bias: float = _field(1.0, "standard deviation of b at the start (m/s2) [ours: a 20 % drag "
+                                              "error at 4 m/s is ~2 m/s2 in surge]", gt=0.0)
     attitude_prediction: bool = _field(False, "carry the held, late attitude sample to the present with the "
                                        "measured rates, for the filter and the law (off: as measured) [ours]")
     attitude_filter: bool = _field(False, "fuse the AHRS and the gyro in an error-state Kalman filter of the "
@@ -664,6 +673,7 @@ def _check_together(s: Scenario):
         raise ScenarioError(f"{s.source} [actuators] full_scale: every axis must be >= tau_max "
                             "(the saturated wrench must fit in [-1, 1])")
     _check_sensors(s)
+    _check_acceleration_bias(s)
     _check_attitude_filter(s)
     _check_law(s)
     _check_thrusters(s)
@@ -714,6 +724,13 @@ def _check_sensors(s: Scenario):
         if sensor.rate > 0.0 and (not (period := steps_of(1.0 / sensor.rate, dt)) or period < 1):
             raise ScenarioError(f"{where} rate: {sensor.rate!r} Hz is not a whole number of [run] dt = {dt!r} s "
                                 "per sample (and at most 1 / dt)")
+
+
+def _check_acceleration_bias(s: Scenario):
+    """The bias is a state of the navigation filter: without the filter there is nothing to carry it."""
+    if s.navigation.acceleration_bias and not s.navigation.filter:
+        raise ScenarioError(f"{s.source} [navigation] acceleration_bias: a state of the navigation filter, which is "
+                            "off; set filter = true (or acceleration_bias = false)")
 
 
 def _check_attitude_filter(s: Scenario):
