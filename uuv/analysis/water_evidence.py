@@ -6,7 +6,8 @@ that law with its restoring pair unbounded (the default before their bounds), wi
 filter's default acceleration noise (before the scenario's measured one), with the law's drag against
 the filter's vertical current too (the default), with a dead zone or with sigma-modification, with the
 filter's nominal model (M, Dl, Dq) off the plant's by x0.8 and x1.25 (also with the default
-acceleration noise, and one vector at a time x0.8), with the drag against the body velocity (the
+acceleration noise, and one vector at a time x0.8), with the filter's acceleration bias estimated
+(its model exact, x0.8 and x1.25), with the drag against the body velocity (the
 disturbance d then carries the current's drag), and that without the navigation filter (raw position
 and velocity) and without the attitude filter too (every measurement raw), each for `--duration`
 seconds of reference (default 600). Prints per run the truth-based RMS errors (and their ratio to
@@ -42,6 +43,7 @@ NOMINAL_FACTORS = (0.8, 1.25)
 NOMINAL_KEYS = ("inertia", "linear_drag", "quadratic_drag")
 ABSOLUTE_DRAG = {"controller.relative_drag": False}
 RAW_NAVIGATION = {**ABSOLUTE_DRAG, "navigation.filter": False}
+BIAS = {"navigation.acceleration_bias": True}
 
 
 def nominal_model(factor: float) -> dict:
@@ -69,6 +71,9 @@ RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {})
         **{f"current_spiral_extended, the filter's nominal {key} only x {NOMINAL_FACTORS[0]:g}":
            ("current_spiral_extended", {f"navigation.{key}": nominal_model(NOMINAL_FACTORS[0])[f"navigation.{key}"]})
            for key in NOMINAL_KEYS},
+        "current_spiral_extended, acceleration_bias = true": ("current_spiral_extended", BIAS),
+        **{f"current_spiral_extended, acceleration_bias = true, the filter's nominal M, Dl, Dq x {f:g}":
+           ("current_spiral_extended", {**BIAS, **nominal_model(f)}) for f in NOMINAL_FACTORS},
         "current_spiral_extended, relative_drag = false": ("current_spiral_extended", ABSOLUTE_DRAG),
         "current_spiral_extended, relative_drag = false, filter = false": ("current_spiral_extended", RAW_NAVIGATION),
         "current_spiral_extended, relative_drag = false, filter = false, attitude_filter = false":
@@ -76,11 +81,12 @@ RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {})
 CLEAN = "paper_bgf"  # the run the others' errors are a ratio of
 
 
-def evidence(duration: float = 600.0, kernel: str | None = None) -> dict[str, dict]:
-    """The figures of each run of RUNS; `kernel` = "fast" flies them with the compiled kernel (equal
-    to the reference to round-off, ~10x quicker)."""
+def evidence(duration: float = 600.0, kernel: str | None = None, labels=None) -> dict[str, dict]:
+    """The figures of each run of RUNS (or of those `labels`); `kernel` = "fast" flies them with the
+    compiled kernel (equal to the reference to round-off, ~10x quicker)."""
     results = {}
-    for label, (name, overrides) in RUNS.items():
+    for label in RUNS if labels is None else labels:
+        name, overrides = RUNS[label]
         overrides = {**overrides, "run.duration": duration, **({"controller.kernel": kernel} if kernel else {})}
         scenario = load_scenario(name, overrides)
         run = simulate(scenario)
