@@ -346,8 +346,8 @@ class NavigationConfig:
                                             "with the speed through the water at the path's rates; against a DVL of "
                                             "0.02 m/s at 5 Hz it gives b a bandwidth (q_b^2 / r_v)^(1/4) ~ 1 rad/s]",
                                             gt=0.0)
-    initial_acceleration_bias: float = _field(1.0, "standard deviation of b at the start (m/s2) [ours: a 20 % drag "
-                                              "error at 4 m/s is ~2 m/s2 in surge]", gt=0.0)
+    initial_acceleration_bias: float = _field(1.0, "standard deviation of b at the start (m/s2) [ours: a model 20 % "
+                                              "off at 4 m/s errs by ~2 m/s2 in surge, 2 sigma]", gt=0.0)
     attitude_prediction: bool = _field(False, "carry the held, late attitude sample to the present with the "
                                        "measured rates, for the filter and the law (off: as measured) [ours]")
     attitude_filter: bool = _field(False, "fuse the AHRS and the gyro in an error-state Kalman filter of the "
