@@ -20,6 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 PAPER_RUNS = {
@@ -44,8 +45,8 @@ def _cpu_flags() -> set[str]:
 
 
 def digest_of(series) -> str:
-    """FLY's digest, for series at hand (the recorded runs' .npz, a run in this process)."""
-    import numpy as np
+    """SHA-256 of every series (sorted by name: name, dtype, shape, bytes): what FLY prints per run in the child,
+    and what the digests above were recorded from (8f7e5bb's saved .npz)."""
     h = hashlib.sha256()
     for name in sorted(series):
         a = np.ascontiguousarray(series[name])
@@ -70,7 +71,6 @@ def test_the_paper_runs_are_bit_for_bit_the_recorded_ones():
 
 def test_the_digest_sees_one_bit():
     """The digest is of every bit: one ulp in one sample of one series changes it."""
-    import numpy as np
     series = {"pos": np.linspace(0.0, 1.0, 30).reshape(10, 3), "t": np.arange(10) * 0.01}
     moved = {**series, "pos": series["pos"].copy()}
     moved["pos"][7, 1] = np.nextafter(moved["pos"][7, 1], 2.0)

@@ -46,10 +46,12 @@ RAW_NAVIGATION = {**ABSOLUTE_DRAG, "navigation.filter": False}
 BIAS = {"navigation.acceleration_bias": True}
 
 
+SHIPPED_NAVIGATION = load_scenario("current_spiral_extended").navigation
+
+
 def nominal_model(factor: float) -> dict:
     """The filter's nominal M, Dl, Dq as current_spiral_extended flies them (the plant's) times `factor`."""
-    navigation = load_scenario("current_spiral_extended").navigation
-    return {f"navigation.{key}": [factor * x for x in getattr(navigation, key)] for key in NOMINAL_KEYS}
+    return {f"navigation.{key}": [factor * x for x in getattr(SHIPPED_NAVIGATION, key)] for key in NOMINAL_KEYS}
 
 
 RUNS = {"paper_bgf": ("paper_bgf", {}), "current_spiral": ("current_spiral", {}),
