@@ -4,6 +4,7 @@ reader stopped early, --rate without --realtime (in test_bad_options), `uuv log 
 import os
 import pty
 import select
+import signal
 import subprocess
 
 import pytest
@@ -122,7 +123,11 @@ def test_the_animation_keeps_its_axis_labels_inside_the_frame(spiral_run, tmp_pa
 
 
 def _interrupted(script: str) -> subprocess.CompletedProcess:
-    return subprocess.run([os.sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    """`script` run with SIGINT's default action restored: a shell starts a background job (`pytest &`)
+    with SIGINT ignored, the child inherits that, and Python then never turns the signal into
+    KeyboardInterrupt (a Ctrl-C cannot reach such a job anyway)."""
+    return subprocess.run([os.sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def test_a_ctrl_c_while_the_cli_imports_ends_quietly_with_130():
