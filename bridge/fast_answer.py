@@ -42,7 +42,9 @@ _HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysi
 _COMMAND = struct.Struct("<Q8x6f")  # time_usec, (flags), controls[0:6]: the wrench / full scale
 _STATE = struct.Struct("<Q13f")  # time_usec, x y z, q[4], vx vy vz, p q r: the head of lean's ODOMETRY
 _MODE_AT = 10 + 8 + 8 + 16 * 4  # the command's mode byte
-_STATE_VALUES = slice(OUT_POS.start, OUT_NU.stop)
+ARMED, SIGNED = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, mavlink.MAVLINK_IFLAG_SIGNED
+STATE_VALUES = slice(OUT_POS.start, OUT_NU.stop)  # the plant's outputs an ODOMETRY carries
+STATE_PAYLOAD = len(lean.odometry(0, [0.0] * 3, [1.0, 0.0, 0.0, 0.0], [0.0] * 6).payload)  # never trimmed: StateFrame
 assert OUT_POS.stop == OUT_QUAT.start and OUT_QUAT.stop == OUT_NU.start, "pos, quat, nu: one block of outputs"
 
 
@@ -52,7 +54,7 @@ class FastAnswer:
     def __init__(self, vehicle, last_step: int):
         self.vehicle, self.link, self.last_step = vehicle, vehicle.link, last_step
         self.mav, self.signing, self.transport = self.link.mav, vehicle.signing, self.link.transport
-        flags = mavlink.MAVLINK_IFLAG_SIGNED if self.signing is not None else 0
+        flags = SIGNED if self.signing is not None else 0
         signature = lean.SIGNATURE_LEN if flags else 0
         # the header bytes every fast command has: magic, length, flags, compat; msgid at [7:10]
         self.command_length = 10 + COMMAND_PAYLOAD + 2 + signature
@@ -68,7 +70,7 @@ class FastAnswer:
         v = self.vehicle
         if (v._waiting is None or v._answered or len(data) != self.command_length or data[:4] != self.command_head
                 or data[7:10] != self.command_id or (data[5], data[6]) != v.peer or v.k >= self.last_step
-                or not data[_MODE_AT] & mavlink.MAV_MODE_FLAG_SAFETY_ARMED):
+                or not data[_MODE_AT] & ARMED):
             return None
         time_usec, *controls = _COMMAND.unpack_from(data, 10)
         if (time_usec != v.t_usec or not math.isfinite(sum(controls)) or max(map(abs, controls)) > self.limit
@@ -78,26 +80,37 @@ class FastAnswer:
             return None
         if self.signing is not None and self.signing.check(data) is not None:
             return None  # refused: the general path refuses it again (a refusal changes nothing) and counts it
-        received, k = time.monotonic(), v.k
+        received = time.monotonic()
         try:
             requested = [c * s for c, s in zip(controls, self.full_scale)]
             v._drive(requested)
             v.plant.step(v.dt)
-            self.transport.write(self.state.pack(wire.usec((k + 1) * v.dt),
-                                                 v.plant.outputs[_STATE_VALUES].tolist()))
+            self.transport.write(self.state.pack(wire.usec((v.k + 1) * v.dt),
+                                                 v.plant.outputs[STATE_VALUES].tolist()))
             v._state_sent = time.monotonic()
-        finally:  # what the general path had done on reading it, also if the plant failed
-            self.link.last_receive_wall = received
-            self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data)
-            sent, retries = v._waiting
-            v._last_command_wall = received
-            v._accepted(time_usec, received, sent, retries)
+        finally:
+            self.read(data, received)
+        return self.answered(requested, self.state.frame)
+
+    def read(self, data: bytes, received: float) -> None:
+        """What the general path had done on reading the command `data` (at `received`, wall): also if
+        the plant failed."""
+        v = self.vehicle
+        self.link.last_receive_wall = received
+        self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data)
+        sent, retries = v._waiting
+        v._last_command_wall = received
+        v._accepted(v.t_usec, received, sent, retries)
+
+    def answered(self, requested: list, frame) -> str:
+        """After the next state's `frame` is sent: the step under `requested` done, the frame counted,
+        the state logged (ANSWERED)."""
+        v = self.vehicle
         v._answered = True
         v._stepped(requested)  # the step is k + 1's from here on: the state's log entries are stamped with it
-        self.link.count_out(ODOMETRY.msgname, self.state.frame)
+        self.link.count_out(ODOMETRY.msgname, frame)
         v._log_state()
         return ANSWERED
-
 
 
 class StateFrame:
@@ -109,9 +122,9 @@ class StateFrame:
     def __init__(self, mav: mavlink.MAVLink, signing=None):
         self.mav, self.signing = mav, signing
         payload = lean.odometry(0, [0.0] * 3, [1.0, 0.0, 0.0, 0.0], [0.0] * 6).payload
-        assert payload[-1] != 0
+        assert payload[-1] != 0 and len(payload) == STATE_PAYLOAD
         self.end = 10 + len(payload)
-        flags = mavlink.MAVLINK_IFLAG_SIGNED if signing is not None else 0
+        flags = SIGNED if signing is not None else 0
         self.frame = bytearray(_HEADER.pack(lean.MAGIC_V2, len(payload), flags, 0, 0, mav.srcSystem,
                                             mav.srcComponent, ODOMETRY.id & 0xFFFF, ODOMETRY.id >> 16)
                                + payload + bytes(2 + (lean.SIGNATURE_LEN if flags else 0)))

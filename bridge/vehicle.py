@@ -123,6 +123,9 @@ class SimVehicle(LinkedProcess):
         self.ocean = current_from(scenario)  # the current over step k, fed to the FMU by _step
         self.current = self.ocean.value.tolist()
         self.sensors = sensors_from(scenario)  # between the plant and the wire; perfect: not in the loop
+        if self._compiled_answer():
+            from .compiled_answer import compiled
+            compiled(signing is not None)  # compiled or loaded before the link opens (as the controller's)
         self.measured = None  # (pos, quat, nu) of this step as sent
         self._next_counters_ns = 0
         self._failsafe_on = False
@@ -190,11 +193,23 @@ class SimVehicle(LinkedProcess):
         return exit_codes.TIME_LIMIT
 
     def _install_fast_answer(self, limit_steps: int) -> None:
-        """The fast path for lockstep commands (`fast_answer`), where the run is its common case."""
-        if (self.fast_answer and not self.realtime and not self.thrusters and self.sensors.perfect
-                and self.link.lean and getattr(self.link.transport, "isolated", False)):
-            from .fast_answer import FastAnswer
-            self._fast = FastAnswer(self, limit_steps).answer
+        """The fast path for lockstep commands (`fast_answer`), where the run is its common case: in one
+        compiled call (`compiled_answer`) when the scenario flies the fast kernel (numba is then wanted),
+        else in Python."""
+        if self._fast_answer_applies() and self.link.lean and getattr(self.link.transport, "isolated", False):
+            if self._compiled_answer():
+                from .compiled_answer import CompiledAnswer as Answer
+            else:
+                from .fast_answer import FastAnswer as Answer
+            self._fast = Answer(self, limit_steps).answer
+
+    def _fast_answer_applies(self) -> bool:
+        """What the fast answer needs of the run (the link's part apart): lockstep, wrench mode, perfect sensors."""
+        return self.fast_answer and not self.realtime and not self.thrusters and self.sensors.perfect
+
+    def _compiled_answer(self) -> bool:
+        """Whether the fast answer is the compiled one: the scenario flies `[controller] kernel = "fast"`."""
+        return self._fast_answer_applies() and self.scenario.controller.kernel == "fast"
 
     def _step(self, command: np.ndarray) -> None:
         """One FMU step under `command`: the wrench, or in thruster mode the eight commands."""

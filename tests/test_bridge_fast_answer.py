@@ -18,6 +18,7 @@ from uuv.mavlink.handover import CONNECTED, LISTENING
 from uuv.runlog.reader import read_run
 
 DURATION = 3.0
+FAILED = (2, 0)  # (bridge, controller) exit codes of a run whose FMU failed (exit_codes.ERROR; the controller: told)
 # The controller's 10-Hz reference report follows its command in a datagram of its own: the bridge
 # logs it at the step it reads it in, this one or the next, however it answers (a matter of timing).
 REPORT_TOPICS = {f"/mavlink/in/{name}" for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET")}
@@ -26,26 +27,51 @@ REPORT_IDS = {mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_
 WALL_CLOCK_TOPICS = {"/log", "/mavlink/in/HEARTBEAT", "/mavlink/out/HEARTBEAT"}
 BRIDGE = """
 import atexit, runpy, sys
-from bridge import fast_answer, vehicle
-answered, answer = [], fast_answer.FastAnswer.answer
-if sys.argv.pop(1) == "general":
+from bridge import vehicle
+answered, path = [], sys.argv.pop(1)
+if path.endswith("+fail"):  # the FMU's doStep fails at step 50's command, whoever steps it
+    path, log_state = path[:-5], vehicle.SimVehicle._log_state
+    def failing(self):
+        log_state(self)
+        if self.k == 50:
+            self.plant.time += 1.0  # "fmi2DoStep: currentCommunicationPoint = 1.5 but the FMU is at t = 0.5"
+    vehicle.SimVehicle._log_state = failing
+if path == "general":
     vehicle.SimVehicle.fast_answer = False
-def counted(self, data):
-    taken = answer(self, data)
-    answered.extend([1] if taken else [])
-    return taken
-fast_answer.FastAnswer.answer = counted
+if path == "python":  # the Python answer whatever the kernel
+    vehicle.SimVehicle._compiled_answer = lambda self: False
+install = vehicle.SimVehicle._install_fast_answer
+def counted(self, limit_steps):
+    install(self, limit_steps)
+    answer = self._fast
+    if answer is not None:
+        kind = type(answer.__self__).__name__
+        def counted_answer(data):
+            try:
+                taken = answer(data)
+            except Exception:
+                answered.append(kind + "-raised")
+                raise
+            answered.extend([kind] if taken else [])
+            return taken
+        self._fast = counted_answer
+vehicle.SimVehicle._install_fast_answer = counted
 out = sys.argv.pop(1)
-atexit.register(lambda: open(out, "w").write(str(len(answered))))
+atexit.register(lambda: open(out, "w").write(" ".join(answered + ["numba"] * ("numba" in sys.modules))))
 runpy.run_module("uuv", run_name="__main__")
 """
+# the fast kernel's runs: the bridge's compiled answer; in a varying current too (current_spiral's water,
+# perfect sensors: the fast answer's case)
+FAST = {"paper_bgf": {}, "varying_current": {"current.mean": [0.5, 0.0, 0.0], "current.sigma": [0.05, 0.05, 0.01],
+                                             "current.time_constant": 60.0, "current.seed": 12}}
 
 
-def _fly(out: Path, path: str, signing: list[str]) -> int:
-    """A lockstep paper_bgf run into `out`, the bridge on `path` ("fast" or "general"); the number of
-    commands the fast answer took."""
+def _fly(out: Path, path: str, signing: list[str], scenario: str = "paper_bgf", codes=(0, 0)) -> list[str]:
+    """A lockstep run of `scenario` (a name, or a file) into `out`, the bridge on `path` ("fast",
+    "python" or "general"; "+fail": its FMU fails at step 50), both ending with `codes`; the class of the fast answer that took each command it took, then
+    "numba" if the bridge had imported numba."""
     out.mkdir()
-    common = ["--scenario", "paper_bgf", "--duration", DURATION, *signing]
+    common = ["--scenario", scenario, "--duration", DURATION, *signing]
     bridge = subprocess.Popen([sys.executable, "-c", BRIDGE, path, str(out / "answered"), "bridge", *map(str, common),
                                "--mavlink", "udpin:127.0.0.1:0", "--log", str(out / "bridge.mcap"), "--summary",
                                str(out / "bridge_summary.json")], stdout=subprocess.PIPE, text=True)
@@ -54,8 +80,8 @@ def _fly(out: Path, path: str, signing: list[str]) -> int:
                                       out / "controller.mcap", "--summary", out / "controller_summary.json"),
                                   stdout=subprocess.PIPE, text=True)
     announced_port(controller, CONNECTED)
-    assert (bridge.wait(120), controller.wait(120)) == (0, 0)
-    return int((out / "answered").read_text())
+    assert (bridge.wait(120), controller.wait(120)) == codes
+    return (out / "answered").read_text().split()
 
 
 def _messages(path: Path, raw: bool) -> dict:
@@ -84,22 +110,55 @@ def _counters(path: Path) -> dict:
     return {k: summary[k] for k in ("counters", "messages_sent", "messages_received", "steps", "outcome")}
 
 
-@pytest.mark.parametrize("signing", [[], ["key"]], ids=["unsigned", "signed"])
-def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, signing):
-    if signing:
-        key = tmp_path / "key"
-        key.write_bytes(bytes(range(32)))
-        signing = ["--signing-key", str(key)]
+def _signing(tmp_path: Path, signed: bool) -> list[str]:
+    if not signed:
+        return []
+    key = tmp_path / "key"
+    key.write_bytes(bytes(range(32)))
+    return ["--signing-key", str(key)]
+
+
+def _same_logs_and_counts(tmp_path: Path, paths, signed: bool) -> None:
+    logged = {path: _messages(tmp_path / path / "bridge.mcap", raw=not signed) for path in paths}
+    counted = {path: _counters(tmp_path / path / "bridge_summary.json") for path in paths}
+    first, *others = paths
+    for path in others:
+        assert logged[path].keys() == logged[first].keys()
+        for topic in logged[first]:
+            assert logged[path][topic] == logged[first][topic], (path, topic)
+        assert counted[path] == counted[first], path
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
+def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, signed):
+    signing = _signing(tmp_path, signed)
     answered = {path: _fly(tmp_path / path, path, signing) for path in ("fast", "general")}
     steps = round(DURATION / 0.01)
     # all but a few: the first (behind the controller's HEARTBEAT in its read) and the last (the time limit's)
-    assert answered["general"] == 0 and answered["fast"] >= 0.95 * steps
-    fast, general = (_messages(tmp_path / path / "bridge.mcap", raw=not signing) for path in ("fast", "general"))
-    assert fast.keys() == general.keys()
-    for topic in general:
-        assert fast[topic] == general[topic], topic
-    fast, general = (_counters(tmp_path / path / "bridge_summary.json") for path in ("fast", "general"))
-    assert fast == general
+    assert answered["general"] == [] and len(answered["fast"]) >= 0.95 * steps
+    assert set(answered["fast"]) == {"FastAnswer"}  # the reference kernel: the Python answer, no numba imported
+    _same_logs_and_counts(tmp_path, ("fast", "general"), signed)
+
+
+@pytest.mark.parametrize(("name", "signed"), [("paper_bgf", False), ("paper_bgf", True), ("varying_current", True)])
+def test_the_compiled_answer_logs_and_counts_what_the_python_answer_and_the_general_path_do(tmp_path, name, signed):
+    """kernel = "fast": the bridge answers in one compiled call (`bridge/compiled_answer.py`); its run
+    logs and counts what the Python answer's and the general path's do, message by message (unsigned:
+    the frames' bytes too)."""
+    pytest.importorskip("numba")
+    from uuv.cli.launcher import scenario_file
+    from uuv.scenario import load_scenario
+
+    scenario = load_scenario("paper_bgf").updated({**FAST[name], "controller.kernel": "fast"})
+    source = scenario_file(scenario, tmp_path)
+    signing = _signing(tmp_path, signed)
+    answered = {path: _fly(tmp_path / path, path, signing, source) for path in ("fast", "python", "general")}
+    # Most, not all but a few: a command that comes while the bridge is still in the read that answered the
+    # last one (the fast controller is quick) takes the general path; the slower the answer, the more often
+    assert answered["fast"][-1] == "numba" and set(answered["fast"][:-1]) == {"CompiledAnswer"}
+    assert len(answered["fast"]) > 0.5 * round(DURATION / 0.01) and answered["general"] == []
+    assert answered["python"] and set(answered["python"]) == {"FastAnswer"}
+    _same_logs_and_counts(tmp_path, ("fast", "python", "general"), signed)
 
 
 def _vehicle(signing, frames: list):
@@ -180,3 +239,23 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
     assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "count_out", "logged"]
     assert frames[0][1] == [float(np.float32(w / 100.0)) * 100.0 for w in (10.0, -20.0, 30.0, 0.0, 5.0, -1.0)]
     assert answer(good) is None  # answered: what follows is the next step's, for the general path
+
+
+def test_a_failing_fmu_call_in_the_compiled_answer_ends_the_run_as_elsewhere(tmp_path):
+    """The FMU's doStep failing under the compiled answer (kernel = "fast") ends the run as it ends under
+    the Python answer and the general path: the same exit codes, outcome, summary counters, /log lines
+    and logged messages."""
+    pytest.importorskip("numba")
+    from uuv.cli.launcher import scenario_file
+    from uuv.scenario import load_scenario
+
+    source = scenario_file(load_scenario("paper_bgf").updated({"controller.kernel": "fast"}), tmp_path)
+    signing = _signing(tmp_path, True)
+    answered = {path: _fly(tmp_path / path, f"{path}+fail", signing, source, codes=FAILED)
+                for path in ("fast", "python", "general")}
+    assert "CompiledAnswer-raised" in answered["fast"] and "FastAnswer-raised" in answered["python"]
+    logs = {path: [(r.log_time, r.message["level"], r.message["message"]) for r in read_run(
+        tmp_path / path / "bridge.mcap").topics["/log"]] for path in ("fast", "python", "general")}
+    assert logs["fast"] == logs["python"] == logs["general"]
+    assert any("fmi2DoStep" in text and "currentCommunicationPoint" in text for _, _, text in logs["fast"])
+    _same_logs_and_counts(tmp_path, ("fast", "python", "general"), True)
