@@ -242,8 +242,6 @@ class CompiledAnswer(FastAnswer):
         if code == NOT_MINE:
             return None
         try:
-            if verdict is not None:
-                signing.accept(*verdict)
             if code != FRAMED:
                 self._failed(code, mark)
             plant.time += v.dt  # as `Plant.step`
@@ -253,7 +251,9 @@ class CompiledAnswer(FastAnswer):
             self.transport.write(self.frame)
             v._state_sent = time.monotonic()
             lean.advance(mav, self.n)
-        finally:
+        finally:  # the command's stream recorded after the send (covered before it), also if the plant failed
+            if verdict is not None:
+                signing.accept(*verdict)
             self.read(data, received)
         return self.answered(self.requested.tolist(), self.frame)
 
