@@ -25,8 +25,8 @@ import os
 import time
 
 import numpy as np
-from llvmlite import ir
 
+from uuv.core.errors import UserError
 from uuv.mavlink import lean, wire
 from uuv.mavlink.signing import cache_root
 
@@ -34,8 +34,13 @@ from . import fast_answer
 from .fast_answer import _MODE_AT, COMMAND, COMMAND_PAYLOAD, ODOMETRY, FastAnswer
 
 os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_root() / "numba"))  # as the controller's kernel
-import numba
-from numba.core import types
+try:
+    import numba
+    from llvmlite import ir  # numba's
+    from numba.core import types
+except ImportError:
+    raise UserError("[controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]' (or use kernel = "
+                    "'reference')") from None
 
 numba.core.config.reload_config()  # a no-op unless NUMBA_CACHE_DIR changed since numba read it
 
@@ -183,8 +188,8 @@ _ANSWERS: dict = {}
 
 
 def compiled(signed: bool):
-    """The compiled answer of a signed (or unsigned) link, compiled (~10-30 s once) or loaded from the
-    cache on first use: `SimVehicle` asks for it before its link opens."""
+    """The compiled answer of a signed (or unsigned) link, compiled (~8 s of CPU once, here) or loaded from
+    the cache on first use: `SimVehicle` asks for it before its link opens."""
     if signed not in _ANSWERS:
         state_length = 10 + fast_answer.STATE_PAYLOAD + 2 + (lean.SIGNATURE_LEN if signed else 0)
         _ANSWERS[signed] = _compile(fast_answer.SIGNED if signed else 0, state_length)

@@ -240,3 +240,15 @@ def test_the_compiled_call_is_numbas_cache_and_the_reference_runs_never_load_it(
     for v in (fast, reference):
         v._fast_answer_applies = lambda v=v: SimVehicle._fast_answer_applies(v)
     assert SimVehicle._compiled_answer(fast) and not SimVehicle._compiled_answer(reference)
+
+
+def test_without_numba_the_bridge_says_what_to_install():
+    """A fast-kernel scenario on a machine without numba: a UserError naming the fix, not an ImportError."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['numba'] = None\n"
+            "try:\n    import bridge.compiled_answer\n"
+            "except Exception as e:\n    print(type(e).__name__, e)")
+    said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert said.startswith("UserError [controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]'"), said

@@ -21,7 +21,8 @@ DURATION = 3.0
 FAILED = (2, 0)  # (bridge, controller) exit codes of a run whose FMU failed (exit_codes.ERROR; the controller: told)
 # The controller's 10-Hz reference report follows its command in a datagram of its own: the bridge
 # logs it at the step it reads it in, this one or the next, however it answers (a matter of timing).
-REPORT_TOPICS = {f"/mavlink/in/{name}" for name in ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET")}
+REPORT_NAMES = ("POSITION_TARGET_LOCAL_NED", "ATTITUDE_TARGET")
+REPORT_TOPICS = {f"/mavlink/in/{name}" for name in REPORT_NAMES}
 REPORT_IDS = {mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET}
 # Sent once per wall-clock second: how many, and at which steps, depends on the machine's speed
 WALL_CLOCK_TOPICS = {"/log", "/mavlink/in/HEARTBEAT", "/mavlink/out/HEARTBEAT"}
@@ -118,9 +119,17 @@ def _signing(tmp_path: Path, signed: bool) -> list[str]:
     return ["--signing-key", str(key)]
 
 
-def _same_logs_and_counts(tmp_path: Path, paths, signed: bool) -> None:
+def _same_logs_and_counts(tmp_path: Path, paths, signed: bool, reports: bool = True) -> None:
+    """The bridge's logged messages and summary counters the same in each run of `paths`; `reports`
+    False: the controller's reference reports apart."""
     logged = {path: _messages(tmp_path / path / "bridge.mcap", raw=not signed) for path in paths}
     counted = {path: _counters(tmp_path / path / "bridge_summary.json") for path in paths}
+    if not reports:
+        for path in paths:
+            for topic in (*REPORT_TOPICS, "/mavlink/raw reports"):
+                logged[path].pop(topic, None)
+            for name in REPORT_NAMES:
+                counted[path]["messages_received"].pop(name)
     first, *others = paths
     for path in others:
         assert logged[path].keys() == logged[first].keys()
@@ -244,7 +253,8 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
 def test_a_failing_fmu_call_in_the_compiled_answer_ends_the_run_as_elsewhere(tmp_path):
     """The FMU's doStep failing under the compiled answer (kernel = "fast") ends the run as it ends under
     the Python answer and the general path: the same exit codes, outcome, summary counters, /log lines
-    and logged messages."""
+    and logged messages. (The general path may have read the reference report behind the failing
+    command before it stepped, the fast answers never do: the reports are compared between those two.)"""
     pytest.importorskip("numba")
     from uuv.cli.launcher import scenario_file
     from uuv.scenario import load_scenario
@@ -258,4 +268,5 @@ def test_a_failing_fmu_call_in_the_compiled_answer_ends_the_run_as_elsewhere(tmp
         tmp_path / path / "bridge.mcap").topics["/log"]] for path in ("fast", "python", "general")}
     assert logs["fast"] == logs["python"] == logs["general"]
     assert any("fmi2DoStep" in text and "currentCommunicationPoint" in text for _, _, text in logs["fast"])
-    _same_logs_and_counts(tmp_path, ("fast", "python", "general"), True)
+    _same_logs_and_counts(tmp_path, ("fast", "python"), True)
+    _same_logs_and_counts(tmp_path, ("fast", "general"), True, reports=False)
