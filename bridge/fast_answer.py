@@ -21,6 +21,10 @@ heartbeat -- is done after the `sendto`, before the link reads another datagram.
 changes is when a datagram that came right behind the command is read: after the answer, so the
 controller's 10-Hz reference report, which follows its command, is logged at the next step's time
 (the general path logged it at either, as its read happened to catch it; `tests/test_bridge_fast_answer.py`).
+
+With `[controller] kernel = "fast"` the same case is answered in one compiled call
+(`compiled_answer.CompiledAnswer`, a subclass: `read` and `answered` below are shared, and so are
+the layout's constants and `StateFrame`'s frame).
 """
 
 import math
