@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.runlog.reader import read_run
 from uuv.runlog.topics import TOPICS
-from uuv.runlog.writer import IDLE_MAX_QUEUE, RunLog, RunLogError
+from uuv.runlog.writer import BATCH, IDLE_MAX_QUEUE, RunLog, RunLogError
 
 STEPS = 40
 DT_NS = 10_000_000
@@ -205,11 +205,12 @@ def test_an_idle_log_whose_owner_never_idles_holds_its_bound_and_loses_nothing(t
     # issue 11 item 8: a loop whose log work outpaces its idle time kept up to 4096 entries queued
     depths = []
     with RunLog(tmp_path / "idle.mcap", "controller", background="idle") as log:
-        for n in range(1000):  # work() never called: the caller alone writes, one entry per entry beyond the bound
+        for n in range(1000):  # work() never called: the caller alone writes, a batch whenever the bound is passed
             log.publish("/counters", {"n": n}, n)
             depths.append(log.backlog)
     assert max(depths) == IDLE_MAX_QUEUE and log.stats["max_backlog"] == IDLE_MAX_QUEUE
-    assert log.stats["queue_waits"] == 1000 - IDLE_MAX_QUEUE  # one wait (one entry written) per entry beyond
+    # the caller writes the oldest batch (up to BATCH messages) each time the bound is passed
+    assert math.ceil((1000 - IDLE_MAX_QUEUE) / BATCH) <= log.stats["queue_waits"] <= 1000 - IDLE_MAX_QUEUE
     counts = [r.message["n"] for r in read_run(tmp_path / "idle.mcap").topics["/counters"]]
     assert counts == list(range(1000))
 
@@ -273,8 +274,8 @@ def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flu
     """`mcap_append.appender` against mcap's `Writer.add_message`: the same messages (channels first
     seen mid-chunk, log times out of order and repeated, empty and long payloads, chunks closed by
     size and by flush, of one lz4 block and of many, payloads longer than a block) give the same
-    file, byte for byte -- records, message indexes, chunk indexes and statistics -- and it reads
-    back to what was added."""
+    file, byte for byte -- records, message indexes, chunk indexes and statistics -- one append a
+    message or a batch's in one call (the idle log's), and it reads back to what was added."""
     import random
 
     from mcap.writer import CompressionType, Writer
@@ -282,28 +283,38 @@ def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flu
     from uuv.runlog.mcap_append import appender
 
     rng = random.Random(chunk_size + len(sizes))
-    messages = [(rng.randrange(6), rng.choice([rng.randrange(10**12), 5, 0]),
-                 (rng.randbytes if rng.random() < 0.2 else lambda n: _json_like(rng, n))(rng.choice(sizes)),
-                 rng.randrange(2**63)) for _ in range(600)]
+    batches, at = [], 0
+    while at < 600:  # batches of 1-9 messages sharing a publish time, as the idle log writes them
+        size, publish_time = rng.randrange(1, 10), rng.randrange(2**63)
+        batches.append([(at + k, rng.randrange(6), rng.choice([rng.randrange(10**12), 5, 0]),
+                         (rng.randbytes if rng.random() < 0.2 else lambda n: _json_like(rng, n))(rng.choice(sizes)),
+                         publish_time) for k in range(size)])
+        at += size
+    messages = [m[1:] for batch in batches for m in batch]
     files, used = {}, {}
-    for how in ("mcap", "packed"):
+    for how in ("mcap", "packed", "batched"):
         out = io.BytesIO()
         writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.LZ4)
         writer.start(library="test")
         schema = writer.register_schema("s", "jsonschema", b"{}")
         channels = [writer.register_channel(f"/t{i}", "json", schema) for i in range(4)]
-        add = appender(writer) if how == "packed" else writer.add_message
+        add, add_many = appender(writer) if how != "mcap" else (writer.add_message, None)
         assert (add == writer.add_message) == (how == "mcap")  # mcap 1.6: the packed path is taken
-        for i, (channel, log_time, data, publish_time) in enumerate(messages):
-            if i in (150, 420):  # a channel registered inside an open chunk: its record is in the chunk
-                channels.append(writer.register_channel(f"/late{i}", "json", schema))
-            used[i] = channels[min(channel, len(channels) - 1)]
-            add(used[i], log_time, data, publish_time)
-            if i % flush_every == 0:
+        for batch in batches:
+            if any(i in (150, 420) for i, *_ in batch):  # a channel registered inside an open chunk: in the chunk
+                channels.append(writer.register_channel(f"/late{batch[0][0]}", "json", schema))
+            for i, channel, *_ in batch:
+                used[i] = channels[min(channel, len(channels) - 1)]
+            if how == "batched":
+                add_many([(used[i], log_time, data) for i, _, log_time, data, _ in batch], batch[0][4])
+            else:
+                for i, _, log_time, data, publish_time in batch:
+                    add(used[i], log_time, data, publish_time)
+            if any(i % flush_every == 0 for i, *_ in batch):
                 writer.flush()
         writer.finish()
         files[how] = out.getvalue()
-    assert files["packed"] == files["mcap"]
+    assert files["packed"] == files["mcap"] and files["batched"] == files["mcap"]
     read = [(m.channel_id, m.log_time, m.data, m.publish_time)
             for _, _, m in make_reader(io.BytesIO(files["packed"])).iter_messages(log_time_order=False)]
     assert sorted(read) == sorted((used[i], t, d, p) for i, (_, t, d, p) in enumerate(messages))

@@ -52,10 +52,13 @@ class _PackedMessageIndex(MessageIndex):
 
 
 Append = Callable[[int, int, bytes, int], None]  # (channel id, log time, data, publish time)
+AppendMany = Callable[[list, int], None]  # ([(channel id, log time, data), ...], publish time)
 
 
-def appender(writer: Writer) -> Append:
-    """`writer.add_message(channel_id, log_time, data, publish_time)` with sequence 0, as one packed record."""
+def appender(writer: Writer) -> tuple[Append, AppendMany]:
+    """`writer.add_message(channel_id, log_time, data, publish_time)` with sequence 0, as one packed
+    record; and the same for a list of messages with one publish time, in one call (the idle log's
+    batches: a lockstep step's 4-8 messages; the same bytes as one `add_message` each)."""
     try:
         statistics = writer._Writer__statistics
         chunk = writer._Writer__chunk_builder
@@ -65,7 +68,10 @@ def appender(writer: Writer) -> Append:
         chunk.record_writer._buffer  # noqa: B018 -- the buffer appended to (checked here: private too)
         split = _SplitChunk(writer)
     except AttributeError:  # another mcap, or a Writer without chunks (its chunk builder None)
-        return writer.add_message
+        def add_many(records: list, publish_time: int) -> None:
+            for channel_id, log_time, data in records:
+                writer.add_message(channel_id, log_time, data, publish_time)
+        return writer.add_message, add_many
     if split.installed:
         finish_chunk, feed = split.close, split.feed
     else:
@@ -96,7 +102,43 @@ def appender(writer: Writer) -> Append:
         elif feed is not None and buffer.tell() > LZ4_BLOCK and buffer.tell() - split.fed >= PIECE:
             feed(buffer)  # a piece at a time: a call per message made a message 2.6 -> 4.7 us (side by side)
 
-    return append
+    def append_many(records: list, publish_time: int) -> None:
+        """`append` of each record, its loop inlined: the file's and the chunk's bookkeeping kept in
+        locals, stored back before a chunk closes and at the end."""
+        count, start, end = statistics.message_count, statistics.message_start_time, statistics.message_end_time
+        buffer, n = chunk.record_writer._buffer, chunk.num_messages
+        chunk_start, chunk_end, at = chunk.message_start_time, chunk.message_end_time, buffer.tell()
+        for channel_id, log_time, data in records:
+            if count == 0 or log_time < start:
+                start = log_time
+            if log_time > end:
+                end = log_time
+            counts[channel_id] += 1
+            count += 1
+            if n == 0 or log_time < chunk_start:
+                chunk_start = log_time
+            if log_time > chunk_end:
+                chunk_end = log_time
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _PackedMessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, at))
+            n += 1
+            buffer.write(pack(Opcode.MESSAGE, _FIXED + len(data), channel_id, 0, log_time, publish_time))
+            buffer.write(data)
+            at += _MESSAGE_HEAD.size + len(data)
+            if at > chunk_size:
+                statistics.message_count, statistics.message_start_time, statistics.message_end_time = count, start, end
+                chunk.num_messages, chunk.message_start_time, chunk.message_end_time = n, chunk_start, chunk_end
+                finish_chunk()
+                buffer, n = chunk.record_writer._buffer, chunk.num_messages
+                chunk_start, chunk_end, at = chunk.message_start_time, chunk.message_end_time, buffer.tell()
+            elif feed is not None and at > LZ4_BLOCK and at - split.fed >= PIECE:
+                feed(buffer)
+        statistics.message_count, statistics.message_start_time, statistics.message_end_time = count, start, end
+        chunk.num_messages, chunk.message_start_time, chunk.message_end_time = n, chunk_start, chunk_end
+
+    return append, append_many
 
 
 LZ4_BLOCK = 64 * 1024  # lz4.frame's default block size (mcap compresses with its defaults)

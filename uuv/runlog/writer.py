@@ -58,13 +58,15 @@ from uuv.core.errors import UserError
 
 from . import foxglove
 from . import live as live_view
+from .lean_copy import LeanCopies
 from .mavlink_schema import fields_of, message_fields, message_schema
 from .mcap_append import appender
 from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
 BURST, BURST_PAUSE, IDLE_PAUSE = 8, 50e-6, 1e-3  # entries, s, s: see RunLog._drain
-MAX_QUEUE, IDLE_MAX_QUEUE = 4096, 64  # entries: the writer thread's queue, the idle mode's (see above)
+MAX_QUEUE, IDLE_MAX_QUEUE = 4096, 64  # the writer thread's queue (entries), the idle mode's (messages: see above)
+BATCH = 16  # idle mode: messages per queue entry at most (a lockstep step puts 4-8)
 DIRECTIONS = ("in", "out")
 _OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
 
@@ -207,10 +209,17 @@ class RunLog:
         self.process = process
         self._dialect, self._decoder = f"pymavlink.dialects.v{mavlink_version}0.{dialect}", None
         self._lean = None  # uuv.mavlink.lean once a frame is logged (ardupilotmega v2), else False
+        # the lockstep pair's copies from their fixed layout (`lean_copy.py`), ardupilotmega v2 only
+        self._lean_copies = LeanCopies() if self._dialect == "pymavlink.dialects.v20.ardupilotmega" else None
         self.flush_interval = flush_interval
         self._max_queue = max_queue or (IDLE_MAX_QUEUE if background == "idle" else MAX_QUEUE)
         self._queue: collections.deque = collections.deque()
         self._stopped = False  # closing, closed or failed: refuse new messages
+        self._queuing = False  # idle mode, open and writable: `_put` queues without its other checks
+        self._batch: list = []  # idle mode: the messages put since the loop last idled (one queue entry)
+        self._batch_wall = 0  # the wall clock at its first message: its messages' publish_time
+        self._backlog = 0  # idle mode: messages put and not yet written (the open batch's too)
+        self._records: list | None = None  # while a batch is written: its records, appended at its end
         self._error: BaseException | None = None
         self._write_error: LogWriteError | None = None  # the file cannot be written (see LogWriteError)
         self._write_error_raised = False
@@ -223,7 +232,8 @@ class RunLog:
             raise LogWriteError(f"cannot write the log {self.path}: {e.strerror or e}") from None
         # lz4, not mcap's default zstd: closing a chunk then costs well under a millisecond of the loop
         self._writer = _packed_indexes(Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4))
-        self._append = appender(self._writer)  # add_message's bytes, one packed record (mcap_append.py)
+        # add_message's bytes, one packed record (mcap_append.py), or a batch's records at once
+        self._append, self._append_many = appender(self._writer)
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
@@ -231,6 +241,7 @@ class RunLog:
             self._raise_write_error()
         self._thread = None
         self._idle = background == "idle"
+        self._queuing = self._idle
         if background is True:
             self._thread = threading.Thread(target=self._run, name=f"RunLog {self.path.name}", daemon=True)
             self._thread.start()
@@ -281,8 +292,9 @@ class RunLog:
             self._write_error = LogWriteError(f"cannot write the log {self.path}: {error.strerror or error}"
                                               f"{written if started else ''}; {kept}")
             self._write_error.__cause__ = error
-        self._stopped = True
+        self._stopped, self._queuing = True, False
         self._queue.clear()
+        self._batch, self._backlog = [], 0
         try:
             self._file.close()
         except OSError:  # what is still buffered cannot be written either
@@ -302,6 +314,15 @@ class RunLog:
 
     # -- the caller's side: snapshot and enqueue ---------------------------------------------
     def _put(self, handler, sim_ns: int, payload) -> None:
+        if self._queuing:  # idle mode, open and writable: the common case, as few steps as can be
+            batch = self._batch
+            if not batch:
+                self._batch_wall = time.time_ns()
+            batch.append((handler, sim_ns, payload))
+            self._backlog += 1
+            if self._backlog > self._max_queue or len(batch) >= BATCH:
+                self._close_batch()
+            return
         if self._write_error is not None:
             self._raise_write_error()
             return  # raised once already: dropped
@@ -316,22 +337,35 @@ class RunLog:
             if len(self._queue) >= self._max_queue:
                 self._wait_for_room()
             self._queue.append((handler, sim_ns, time.time_ns(), payload))
-            if self._idle:
-                if len(self._queue) > self.stats["max_backlog"]:
-                    self.stats["max_backlog"] = len(self._queue)
-                self._maybe_flush()
         except OSError as e:
             self._write_failed(e)
             self._raise_write_error()
 
+    def _close_batch(self) -> None:
+        """Idle mode: the open batch queued as one entry (a lockstep step's messages: the loop idles
+        between steps), then, past the bound, the oldest entries written by the caller."""
+        if self._batch:
+            self._queue.append((self._write_batch, 0, self._batch_wall, self._batch))
+            self._batch = []
+        if self._backlog > self._max_queue:
+            try:
+                self._wait_for_room()
+            except OSError as e:
+                self._write_failed(e)
+                self._raise_write_error()
+
     def work(self) -> bool:
-        """Idle mode: write one queued entry (and flush when due); True while more are queued.
-        LogWriteError (once) if the file cannot be written."""
+        """Idle mode: write one queued entry -- the messages of one batch -- (and flush when due); True
+        while more are queued. LogWriteError (once) if the file cannot be written."""
         if self._write_error is not None:
             self._raise_write_error()
             return False
         try:
+            if self._batch:
+                self._close_batch()
             if self._queue:
+                if self._backlog > self.stats["max_backlog"]:  # the backlog grows between two calls only
+                    self.stats["max_backlog"] = self._backlog
                 handler, sim_ns, wall_ns, payload = self._queue.popleft()
                 handler(sim_ns, wall_ns, payload)
             self._maybe_flush()
@@ -341,13 +375,18 @@ class RunLog:
         return bool(self._queue)
 
     def _wait_for_room(self) -> None:
-        """Block (never drop) until there is room: in idle mode the caller writes the oldest entry
-        (one for one: the backlog stays at its bound, the loop pays ~10-15 us a call instead of a
-        burst); the writer thread is waited for until it has drained a quarter of the queue."""
+        """Block (never drop) until there is room: in idle mode the caller writes the oldest entries
+        until the backlog is back within its bound (a batch at a time: the loop pays a step's writing
+        now and then instead of a burst); the writer thread is waited for until it has drained a
+        quarter of the queue."""
         start = time.perf_counter()
         self.stats["queue_waits"] += 1
         if self._idle:
-            self._work_raw()
+            self.stats["max_backlog"] = max(self.stats["max_backlog"], min(self._backlog, self._max_queue))
+            while self._backlog > self._max_queue and self._queue:
+                self._work_raw()
+        else:
+            self.stats["max_backlog"] = max(self.stats["max_backlog"], len(self._queue))
         while len(self._queue) > self._max_queue * 3 // 4 and self._thread is not None and self._thread.is_alive():
             time.sleep(0.0005)
         self.stats["queue_wait_s"] += time.perf_counter() - start
@@ -365,8 +404,10 @@ class RunLog:
         self._put(self._write_mavlink, sim_ns, (direction, msg, frame))
 
     def frame_hook(self, clock: Callable[[], int]):
-        """A `link.Link` `on_frame` hook that logs each frame at simulation time `clock()` (ns)."""
-        return lambda direction, frame, msg: self.mavlink(direction, msg, clock(), frame)
+        """A `link.Link` `on_frame` hook that logs each frame at simulation time `clock()` (ns): `mavlink`
+        without its checks of the arguments, which a link's frames pass (a direction, whole frames)."""
+        put, write = self._put, self._write_mavlink
+        return lambda direction, frame, msg: put(write, clock(), (direction, msg, bytes(frame)))
 
     def publish(self, topic: str, message: Mapping, sim_ns: int) -> None:
         """A message on a topic of `log_topics.TOPICS` (project topics: a dict with exactly the table's
@@ -423,6 +464,18 @@ class RunLog:
         handler(sim_ns, wall_ns, payload)
         self._maybe_flush()
 
+    def _write_batch(self, sim_ns, wall_ns, batch) -> None:
+        """Idle mode: a batch's messages, each by its handler, their records appended at once (one
+        `append_many` of mcap_append: the same bytes as one append each)."""
+        self._backlog -= len(batch)
+        records = self._records = []
+        try:
+            for handler, log_ns, payload in batch:
+                handler(log_ns, wall_ns, payload)
+        finally:
+            self._records = None
+            self._append_many(records, wall_ns)
+
     def _run(self) -> None:
         try:
             self._drain()
@@ -430,7 +483,7 @@ class RunLog:
             self._write_failed(e)
         except Exception as e:  # reported to the caller by its next call or close(); the file is still finished
             self._error = e
-            self._stopped = True
+            self._stopped, self._queuing = True, False
         self._finish()
 
     def _drain(self) -> None:
@@ -460,7 +513,10 @@ class RunLog:
             self._last_flush = time.monotonic()
 
     def _add(self, channel: int, sim_ns: int, wall_ns: int, data: bytes, every: bool = False) -> None:
-        self._append(channel, sim_ns, data, wall_ns)
+        if self._records is not None:  # a batch's: appended with the others (`_write_batch`)
+            self._records.append((channel, sim_ns, data))
+        else:
+            self._append(channel, sim_ns, data, wall_ns)
         self.stats["messages"] += 1
         if self._live is not None and channel in self._live_channels:
             self._live.send(self._live_channels[channel], sim_ns, data, every)
@@ -505,6 +561,9 @@ class RunLog:
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
         self._add(self._channels[("raw", direction)], sim_ns, wall_ns, frame)
+        if self._lean_copies is not None and (copy := self._lean_copies.copy(frame)) is not None:
+            self._add(self._mavlink_channel(direction, copy[0]), sim_ns, wall_ns, copy[1])  # the lockstep pair
+            return
         copy = self._copy(msg, frame, decoded=direction == "in")
         if copy is not None:
             cls, fields = copy
@@ -555,7 +614,7 @@ class RunLog:
         topic, builder, args = payload
         message = builder(sim_ns, *args)
         TOPICS[topic].check(message)
-        self._publish(sim_ns, wall_ns, (topic, message))
+        self._add(self._json_channel(topic), sim_ns, wall_ns, encode_json(message))
 
     def _write_vehicle_pose(self, sim_ns, wall_ns, payload) -> None:
         pos, quat = payload
@@ -588,8 +647,8 @@ class RunLog:
 
     @property
     def backlog(self) -> int:
-        """Entries queued but not yet written."""
-        return len(self._queue)
+        """Messages put but not yet written (idle mode), entries queued (the writer thread's)."""
+        return self._backlog if self._idle else len(self._queue)
 
     # -- lifetime ----------------------------------------------------------------------------------
     def close(self) -> None:
@@ -598,7 +657,10 @@ class RunLog:
         if self._file.closed and (self._thread is None or not self._thread.is_alive()):
             self._report_failure()
             return
-        self._stopped = True
+        self._stopped, self._queuing = True, False
+        if self._batch:
+            self._queue.append((self._write_batch, 0, self._batch_wall, self._batch))
+            self._batch = []
         if self._thread is None:
             try:
                 while self._queue and self._write_error is None:
