@@ -58,15 +58,17 @@ ANSWERED = "answered"  # the fast answer stepped the plant and sent the next sta
 
 
 def plant_state_message(sim_ns: int, time: float, outputs: np.ndarray, current: list, error_code: int) -> dict:
-    """`/plant/state` of one step from a copy of the FMU's outputs."""
-    return {"time": time, "pos": outputs[OUT_POS], "quat": outputs[OUT_QUAT], "nu": outputs[OUT_NU],
-            "nu_dot": outputs[OUT_NU_DOT], "euler": outputs[OUT_EULER], "current": current, "error_code": error_code}
+    """`/plant/state` of one step from a copy of the FMU's outputs (as lists: one `tolist` and list
+    slices cost less than numpy's slices, and orjson writes a list of floats as it writes the array)."""
+    values = outputs.tolist()
+    return {"time": time, "pos": values[OUT_POS], "quat": values[OUT_QUAT], "nu": values[OUT_NU],
+            "nu_dot": values[OUT_NU_DOT], "euler": values[OUT_EULER], "current": current, "error_code": error_code}
 
 
 def plant_wrench_message(sim_ns: int, time: float, requested: np.ndarray, outputs: np.ndarray) -> dict:
     """`/plant/wrench` of the step from `time`: the wrench asked for, and as applied (`outputs`: a copy
     of the FMU's outputs after that step)."""
-    return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED]}
+    return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED].tolist()}
 
 
 @dataclass(frozen=True)

@@ -199,7 +199,7 @@ class ArduSubControllerProcess(ControllerProcess):
             return self.joystick.rc_override(*self.peer, wrench)
         return self.joystick.manual_control(self.peer[0], wrench)
 
-    def _report_reference(self, t_usec: int) -> None:
+    def _report_reference(self, t_usec: int, s) -> None:
         pass  # a real autopilot has no use for it
 
     def _poll_interval(self) -> float:

@@ -36,17 +36,46 @@ STATE_FIELDS = ("time", "sigma", "sigma_dot", "sigma_ddot", "pos_desired", "quat
                 "pos_error", "quat_error", "s", "a_hat", "P_norm", "forgetting", "e1", "margin", "tau_requested")
 NAVIGATION_FIELDS = ("time", "pos_raw", "nu_raw", "pos", "nu", "navigation_sigma")
 TRACKING_FIELDS = ("time", "pos_error", "attitude_error", "tau_requested", "tau_applied", "margin", "sigma",
-                   "sigma_dot", "a_hat")  # what `TrackingFigures.add` takes, by name
+                   "sigma_dot", "a_hat")  # what `TrackingFigures.add` takes, in its order
+
+
+def rotated(q, v) -> list:
+    """R(q) v, the body vector `v` in NED, as v + 2 eta (eps x v) + 2 eps x (eps x v) in floats: the
+    same rotation as `Rquat(q) @ v` (the law's R = I + 2 eta S + 2 S^2, CONTROL.md), ~1 us where the
+    matrix costs ~6 us of small numpy calls, and within 6 ulps of max |v_i| of it (rounding only;
+    tests/test_lean_log.py bounds it at 8)."""
+    eta, e1, e2, e3 = q
+    x, y, z = v
+    c1, c2, c3 = e2 * z - e3 * y, e3 * x - e1 * z, e1 * y - e2 * x
+    return [x + 2.0 * (eta * c1 + e2 * c3 - e3 * c2), y + 2.0 * (eta * c2 + e3 * c1 - e1 * c3),
+            z + 2.0 * (eta * c3 + e1 * c2 - e2 * c1)]
 
 
 def state_message(sim_ns: int, s) -> dict:
-    """`/controller/state` of one step `s` (a ControllerState, or the fast kernel's row by name)."""
+    """`/controller/state` of one step `s` (a ControllerState, or the fast kernel's row by name);
+    `pos_dot_d` is `rotated(quat_d, nu_d[:3])`, not the matrix product (see `rotated`)."""
     (time, sigma, sigma_dot, sigma_ddot, pos_d, quat_d, nu_d, nu_r, pos_err, quat_err, s_, a_hat, P_norm, forgetting,
      e1, margin, tau) = s.fields(STATE_FIELDS)
     return {"time": time, "sigma": sigma, "sigma_dot": sigma_dot, "sigma_ddot": sigma_ddot, "pos_d": pos_d,
-            "quat_d": quat_d, "pos_dot_d": Rquat(quat_d) @ nu_d[:3], "omega_d": nu_d[3:], "nu_r": nu_r,
+            "quat_d": quat_d, "pos_dot_d": rotated(quat_d.tolist(), nu_d[:3].tolist()), "omega_d": nu_d[3:], "nu_r": nu_r,
             "pos_err": pos_err, "quat_err": quat_err, "s": s_, "a_hat": a_hat, "P_norm": P_norm, "lambda": forgetting,
             "e1": e1, "margin": margin, "tau": tau}
+
+
+_POSITION_TARGET = mavlink.MAVLink_position_target_local_ned_message
+_ATTITUDE_TARGET = mavlink.MAVLink_attitude_target_message
+
+
+def reference_report(time_usec: int, pos, pos_dot, quat, omega) -> tuple:
+    """`wire.reference_report`, packed with the two messages' layouts (`lean.Outgoing`: pymavlink's
+    frames without its message objects, ~25 us of the controller's every tenth step; their log copies
+    are the frames' decoded values, as for a pymavlink message). The velocity keeps `Rquat`'s matrix
+    product: the frame's float32 values stay the bits they were."""
+    ms = time_usec // 1000
+    return (lean.Outgoing(_POSITION_TARGET, _POSITION_TARGET.unpacker.pack(
+                ms, *pos, *pos_dot, 0.0, 0.0, 0.0, 0.0, 0.0, wire._POSITION_ONLY, mavlink.MAV_FRAME_LOCAL_NED)),
+            lean.Outgoing(_ATTITUDE_TARGET, _ATTITUDE_TARGET.unpacker.pack(
+                ms, *quat, *omega, 0.0, mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE)))
 
 
 def navigation_message(sim_ns: int, s) -> dict:
@@ -242,8 +271,9 @@ class ControllerProcess(LinkedProcess):
 
     def _logged_step(self, t_usec: int) -> None:
         """After a step's answer (off the lockstep's critical path): its log, the reference report."""
-        self._log_state(self.controller.last_step())
-        self._report_reference(t_usec)
+        step = self.controller.last_step()
+        self._log_state(step)
+        self._report_reference(t_usec, step)
 
     def _outside_envelope(self, t_usec: int, wrench) -> int | None:
         """Before each command: an exit code if the flight must stop here (sim profile: no envelope)."""
@@ -264,13 +294,15 @@ class ControllerProcess(LinkedProcess):
         self.link.send(command)
         self.last_command_wall = time.monotonic()
 
-    def _report_reference(self, t_usec: int) -> None:
-        """Sim profile: the reference at 10 Hz, for the vehicle's log (a real autopilot is spared it)."""
+    def _report_reference(self, t_usec: int, s) -> None:
+        """Sim profile: the reference at 10 Hz, for the vehicle's log (a real autopilot is spared it).
+        `s`: the step's fields by name (`Controller.last_step`: with the fast kernel, its row; building
+        the whole ControllerState for the three fields read here cost ~50 us every tenth step)."""
         if t_usec >= self._next_report_usec:
-            s = self.controller.state
-            for report in wire.reference_report(t_usec, s.pos_desired, Rquat(s.quat_desired) @ s.nu_desired[:3],
-                                                s.quat_desired, s.nu_desired[3:]):
-                self.link.send(report)
+            report = reference_report if self.link.lean else wire.reference_report
+            for message in report(t_usec, s.pos_desired, Rquat(s.quat_desired) @ s.nu_desired[:3], s.quat_desired,
+                                  s.nu_desired[3:]):
+                self.link.send(message)
             self._next_report_usec = t_usec + wire.usec(wire.TARGET_PERIOD_S)
 
     def _disarm(self) -> int:
@@ -324,7 +356,7 @@ class ControllerProcess(LinkedProcess):
         if sim_ns >= self._next_pose_ns:  # as the bridge's /vehicle/pose: 25 Hz is plenty for the 3D view
             self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
-        self.tracking.add(**dict(zip(TRACKING_FIELDS, s.fields(TRACKING_FIELDS))))
+        self.tracking.add(*s.fields(TRACKING_FIELDS))
 
     def _heartbeat_message(self, active: bool):
         return wire.heartbeat(vehicle=False, active=active)

@@ -62,16 +62,18 @@ class TrackingFigures:
         self._last = None
         self._peaks = None  # (peak |requested|, peak |applied|, peak margin, min sigma_dot) of the blocks reduced
 
-    def add(self, *, time, pos_error, attitude_error, tau_requested, tau_applied, margin, sigma, sigma_dot,
+    def add(self, time, pos_error, attitude_error, tau_requested, tau_applied, margin, sigma, sigma_dot,
             a_hat) -> None:
-        """One control step (the fields of one ControllerState)."""
+        """One control step (the fields of one ControllerState, in this order or by name). `a_hat` is
+        kept as given, not copied, until the next step: do not change it in place (a step's state is
+        new each step); copying it each step was ~1 us of the lockstep loop's."""
         row = self._rows[self._filled]
         row[self._POS], row[self._ATT], row[self._REQUESTED] = pos_error, attitude_error, tau_requested
         row[self._APPLIED], row[self._MARGIN], row[self._SIGMA_DOT] = tau_applied, margin, sigma_dot
         self._filled += 1
         if self._filled == len(self._rows):
             self._reduce()
-        self._last = (time, sigma, np.array(a_hat, dtype=float))
+        self._last = (time, sigma, a_hat)
         self.steps += 1
 
     def _reduce(self) -> None:
@@ -119,7 +121,7 @@ class TrackingFigures:
             "peak_applied_wrench": self._peaks[1].tolist(),
             "peak_margin": float(self._peaks[2]),
             "min_sigma_dot": float(self._peaks[3]),
-            "final_parameter_estimate": self._last[2].tolist(),
+            "final_parameter_estimate": np.array(a_hat, dtype=float).tolist(),
         }
 
     def close(self) -> None:
