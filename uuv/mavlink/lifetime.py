@@ -256,7 +256,8 @@ class LinkedProcess:
 
         def on_frame(direction, frame, msg):
             log_frame(direction, frame, msg)
-            self._stop_point()
+            if self._working:  # `_stop_point`, inlined: two frames a lockstep step come here
+                raise_if_interrupted()
         return on_frame
 
     def run(self) -> int:

@@ -589,9 +589,11 @@ class Link:
         self.received[kind] += 1
         if not stranger:
             last = self._last_seq.get(source)
-            ahead = None if last is None else (seq - last) % 256
-            if ahead is None or 0 < ahead < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
-                self.sequence_gaps += ahead - 1 if ahead else 0
+            if last is None:
+                self._last_seq[source] = seq
+            elif 0 < (ahead := (seq - last) % 256) < 128:  # a duplicate (0) or a late frame (>= 128) is no gap
+                if ahead > 1:
+                    self.sequence_gaps += ahead - 1
                 self._last_seq[source] = seq
         if self.on_frame:
             if stranger:

@@ -24,14 +24,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from .mavlink_schema import fields_of
 
 ODOMETRY, CONTROLS = mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message
-_HEADER = b'{"header":{"seq":%d,"sysid":%d,"compid":%d},"time_usec":%d'
 _ODOMETRY_HEAD = struct.Struct("<Q13f")  # time_usec, x y z, q[4], vx vy vz, rollspeed pitchspeed yawspeed
-_ODOMETRY_STATE = (b',"x":%b,"y":%b,"z":%b,"q":[%b,%b,%b,%b],"vx":%b,"vy":%b,"vz":%b,"rollspeed":%b,'
-                   b'"pitchspeed":%b,"yawspeed":%b')
 _ODOMETRY_TAIL = struct.Struct("<21f21fBBBBb")  # covariances; frame_id, child_frame_id, reset_counter, estimator, quality
+_ODOMETRY_IDS = slice(_ODOMETRY_HEAD.size + 168, _ODOMETRY_HEAD.size + 170)  # frame_id, child_frame_id
 _CONTROLS = struct.Struct("<QQ16fB")  # time_usec, flags, controls[16], mode
-_CONTROLS_BODY = b',"controls":%b,"mode":%d,"flags":%d}'
 _TAILS_KEPT = 16  # distinct ODOMETRY tails kept encoded (lockstep has one)
+_LAYOUTS = {cls.id: (cls, cls.unpacker.size, bytes((cls.crc_extra,))) for cls in (ODOMETRY, CONTROLS)}
 
 
 def _encoded(cls, frame: bytes, values) -> bytes:
@@ -45,69 +43,57 @@ class LeanCopies:
 
     def __init__(self):
         self._tails: dict[bytes, tuple[bytes, bytes]] = {}
-        self._checked = {CONTROLS: False}  # the controls' template compared with the general path once
+        self._checked = False  # the controls' copy compared with the general path's once
         self.on = True
 
     def copy(self, frame: bytes):
         if not self.on or len(frame) < 12 or frame[0] != 0xFD or frame[9]:
             return None
-        msgid = frame[7] | frame[8] << 8
-        if msgid == ODOMETRY.id:
-            return self._odometry(frame)
-        if msgid == CONTROLS.id:
-            return self._controls(frame)
-        return None
-
-    @staticmethod
-    def _payload(message_class, frame: bytes) -> bytes | None:
-        """The frame's full payload (MAVLink 2's trimmed zeros restored) if its length and CRC are right."""
-        length, size = frame[1], message_class.unpacker.size
+        layout = _LAYOUTS.get(frame[7] | frame[8] << 8)
+        if layout is None:
+            return None
+        cls, size, extra = layout
+        length = frame[1]  # whole, its CRC right (as `lean.unpacked` checks), else the general path's
         if length != len(frame) - (25 if frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else 12) or length > size:
             return None
         end = 10 + length
-        if frame[end] | frame[end + 1] << 8 != mcrf4xx(bytes((message_class.crc_extra,)), mcrf4xx(bytes(frame[1:end]), 0xFFFF)):
+        if frame[end] | frame[end + 1] << 8 != mcrf4xx(extra, mcrf4xx(frame[1:end], 0xFFFF)):
             return None
-        payload = bytes(frame[10:end])
-        return payload + bytes(size - length) if length < size else payload
+        payload = frame[10:end] if length == size else frame[10:end] + bytes(size - length)
+        header = {"seq": frame[4], "sysid": frame[5], "compid": frame[6]}
+        return (self._odometry if cls is ODOMETRY else self._controls)(frame, payload, header)
 
-    def _odometry(self, frame: bytes):
-        payload = self._payload(ODOMETRY, frame)
-        if payload is None:
-            return None
-        time_usec, *state = _ODOMETRY_HEAD.unpack_from(payload)
+    def _odometry(self, frame: bytes, payload: bytes, header: dict):
+        """ODOMETRY: the varying fields encoded by orjson, the rest (from the covariances on) as kept."""
+        time_usec, *s = _ODOMETRY_HEAD.unpack_from(payload)
+        frame_id, child = payload[_ODOMETRY_IDS]
+        head = orjson.dumps({"header": header, "time_usec": time_usec, "frame_id": frame_id, "child_frame_id": child,
+                             "x": s[0], "y": s[1], "z": s[2], "q": s[3:7], "vx": s[7], "vy": s[8], "vz": s[9],
+                             "rollspeed": s[10], "pitchspeed": s[11], "yawspeed": s[12]})[:-1]
         tail = payload[_ODOMETRY_HEAD.size:]
-        numbers = orjson.dumps(state)[1:-1].split(b",")
         kept = self._tails.get(tail)
-        head = _HEADER % (frame[4], frame[5], frame[6], time_usec)
         if kept is not None:
-            return ODOMETRY, b"".join((head, kept[0], _ODOMETRY_STATE % tuple(numbers), kept[1]))
-        # a new tail: its parts encoded, the whole checked against the general path's copy
-        *pose, frame_id, child, reset, estimator, quality = _ODOMETRY_TAIL.unpack(tail)
-        kept = (b',"frame_id":%d,"child_frame_id":%d' % (frame_id, child),
-                b',"pose_covariance":%b,"velocity_covariance":%b,"reset_counter":%d,"estimator_type":%d,"quality":%d}'
-                % (orjson.dumps(pose[:21]), orjson.dumps(pose[21:]), reset, estimator, quality))
-        data = b"".join((head, kept[0], _ODOMETRY_STATE % tuple(numbers), kept[1]))
-        general = _encoded(ODOMETRY, frame, [time_usec, frame_id, child, *state[:3], state[3:7], *state[7:],
-                                             pose[:21], pose[21:], reset, estimator, quality])
-        if data != general:
+            return ODOMETRY, head + kept
+        # a new tail: encoded once, the whole checked against the general path's copy
+        *covariances, _, _, reset, estimator, quality = _ODOMETRY_TAIL.unpack(tail)
+        kept = b',"pose_covariance":%b,"velocity_covariance":%b,"reset_counter":%d,"estimator_type":%d,"quality":%d}' % (
+            orjson.dumps(covariances[:21]), orjson.dumps(covariances[21:]), reset, estimator, quality)
+        general = _encoded(ODOMETRY, frame, [time_usec, frame_id, child, *s[:3], s[3:7], *s[7:], covariances[:21],
+                                             covariances[21:], reset, estimator, quality])
+        if head + kept != general:
             self.on = False
             return ODOMETRY, general
         if len(self._tails) >= _TAILS_KEPT:
             self._tails.clear()
         self._tails[tail] = kept
-        return ODOMETRY, data
+        return ODOMETRY, general
 
-    def _controls(self, frame: bytes):
-        payload = self._payload(CONTROLS, frame)
-        if payload is None:
-            return None
+    def _controls(self, frame: bytes, payload: bytes, header: dict):
+        """HIL_ACTUATOR_CONTROLS: its four fields in the message's order (not the payload's)."""
         time_usec, flags, *controls, mode = _CONTROLS.unpack(payload)
-        data = b"".join((_HEADER % (frame[4], frame[5], frame[6], time_usec),
-                         _CONTROLS_BODY % (orjson.dumps(controls), mode, flags)))
-        if not self._checked[CONTROLS]:
-            general = _encoded(CONTROLS, frame, [time_usec, controls, mode, flags])
-            if data != general:
+        data = orjson.dumps({"header": header, "time_usec": time_usec, "controls": controls, "mode": mode, "flags": flags})
+        if not self._checked:
+            if data != _encoded(CONTROLS, frame, [time_usec, controls, mode, flags]):
                 self.on = False
-                return CONTROLS, general
-            self._checked[CONTROLS] = True
+            self._checked = True
         return CONTROLS, data
