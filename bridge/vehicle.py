@@ -261,7 +261,6 @@ class SimVehicle(LinkedProcess):
     def _log_state(self) -> None:
         """What goes with this step's state once it is sent: its logs, the counters, the heartbeat."""
         out = self.plant.outputs
-        pos, quat = out[OUT_POS], out[OUT_QUAT]
         sim_ns = self.sim_ns()
         if not self.sensors.perfect:
             self.log.publish("/sensors/measured", {"time": self.k * self.dt, "pos": self.measured[0],
@@ -273,7 +272,7 @@ class SimVehicle(LinkedProcess):
         self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, outputs, self.current,
                                self.plant.error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
-            self.log.vehicle_pose(sim_ns, pos, quat)
+            self.log.vehicle_pose(sim_ns, out[OUT_POS], out[OUT_QUAT])
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         if sim_ns >= self._next_counters_ns:
             self._publish_counters()

@@ -5,7 +5,8 @@ Contract 3 of ARCHITECTURE.md: `log_time` is simulation time (ns, given by the c
 channel per direction) with a decoded JSON copy on `/mavlink/<in|out>/<MSGNAME>`; project and Foxglove
 topics follow `log_topics.TOPICS`. A frame logged without its message (the lean wire's sends) is
 decoded by the writer, off the loop, into the copy the message would have given (the lockstep
-pair's straight from the frame's bytes: `lean.unpacked`).
+pair's straight from the frame's layout: `lean_copy.py`; every other frame's through `lean.unpacked`
+or pymavlink).
 
 Why a writer thread: JSON encoding and `add_message` cost ~10-15 us a call, the lockstep loop logs
 ~4 messages per step at > 2000 steps/s. A call on the caller's thread only checks its arguments,
@@ -22,6 +23,10 @@ entries (~1 KB each, a decoded message or a state dict): with its allocations tr
 60-s run (backlogs 3625, 4096); a loaded machine did the same by chance (x1.0001-x1.028). Its normal
 backlog is 15-40 entries; at 64 the caller writes the oldest entry itself, one for one, so the work
 it owes is paid as it goes and the backlog holds ~64 KB (`tests/test_memory.py`: x1.0003-x1.0007).
+The bound counts messages (64), the queue holds batches: in idle mode a call appends its message to
+the open batch, which the loop's next idle turn (`work`) closes and writes as one entry -- a lockstep
+step's 4-8 messages, their records appended at once (`mcap_append`'s `append_many`), one wall clock
+for them as publish_time; past the bound the caller writes the oldest batch itself.
 
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
@@ -191,7 +196,7 @@ class RunLog:
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
     `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
-    thread, IDLE_MAX_QUEUE in idle mode: see the module's docstring).
+    thread), in idle mode the messages (IDLE_MAX_QUEUE: see the module's docstring).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
