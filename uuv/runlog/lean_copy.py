@@ -42,7 +42,7 @@ class LeanCopies:
     frame, else None (any other frame, a bad length or CRC, a template found wrong: the general path's)."""
 
     def __init__(self):
-        self._tails: dict[bytes, tuple[bytes, bytes]] = {}
+        self._tails: dict[bytes, bytes] = {}  # an ODOMETRY tail (the payload from the covariances on) encoded
         self._checked = False  # the controls' copy compared with the general path's once
         self.on = True
 
