@@ -58,15 +58,17 @@ ANSWERED = "answered"  # the fast answer stepped the plant and sent the next sta
 
 
 def plant_state_message(sim_ns: int, time: float, outputs: np.ndarray, current: list, error_code: int) -> dict:
-    """`/plant/state` of one step from a copy of the FMU's outputs."""
-    return {"time": time, "pos": outputs[OUT_POS], "quat": outputs[OUT_QUAT], "nu": outputs[OUT_NU],
-            "nu_dot": outputs[OUT_NU_DOT], "euler": outputs[OUT_EULER], "current": current, "error_code": error_code}
+    """`/plant/state` of one step from a copy of the FMU's outputs (as lists: one `tolist` and list
+    slices cost less than numpy's slices, and orjson writes a list of floats as it writes the array)."""
+    values = outputs.tolist()
+    return {"time": time, "pos": values[OUT_POS], "quat": values[OUT_QUAT], "nu": values[OUT_NU],
+            "nu_dot": values[OUT_NU_DOT], "euler": values[OUT_EULER], "current": current, "error_code": error_code}
 
 
 def plant_wrench_message(sim_ns: int, time: float, requested: np.ndarray, outputs: np.ndarray) -> dict:
     """`/plant/wrench` of the step from `time`: the wrench asked for, and as applied (`outputs`: a copy
     of the FMU's outputs after that step)."""
-    return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED]}
+    return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED].tolist()}
 
 
 @dataclass(frozen=True)
@@ -274,7 +276,6 @@ class SimVehicle(LinkedProcess):
     def _log_state(self) -> None:
         """What goes with this step's state once it is sent: its logs, the counters, the heartbeat."""
         out = self.plant.outputs
-        pos, quat = out[OUT_POS], out[OUT_QUAT]
         sim_ns = self.sim_ns()
         if not self.sensors.perfect:
             self.log.publish("/sensors/measured", {"time": self.k * self.dt, "pos": self.measured[0],
@@ -286,7 +287,7 @@ class SimVehicle(LinkedProcess):
         self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, outputs, self.current,
                                self.plant.error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
-            self.log.vehicle_pose(sim_ns, pos, quat)
+            self.log.vehicle_pose(sim_ns, out[OUT_POS], out[OUT_QUAT])
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         if sim_ns >= self._next_counters_ns:
             self._publish_counters()
