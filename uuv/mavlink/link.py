@@ -467,7 +467,9 @@ class Link:
         peer's own queue until one takes the general path (nothing read before a datagram may wait
         unhandled behind its answer); what it returns (not None: it has handled the datagram,
         counting and logging included) is put in the list in the message's place, None sends the
-        datagram on the general path."""
+        datagram on the general path. A handled datagram ends the peer's reads: the bridge's fast path
+        answers one command a step, and a command that came during its work after the send would
+        otherwise go to the general path (about half of them with a fast controller)."""
         quiet = self._wait(timeout) if timeout > 0 else False
         messages, transport, general = [], self.transport, False
         for _ in range(PEER_BUDGET):
@@ -478,6 +480,7 @@ class Link:
                 general = True  # what follows waits its turn: the fast path would answer it first
             else:
                 messages.append(handled)
+                break  # what comes next is the next step's: read by the owner's next call, which its fast path can take
             if not transport.peer_waiting():
                 break  # its queue is empty: no read that can only fail with EAGAIN (~3 us a receive)
         if quiet:
