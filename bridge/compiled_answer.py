@@ -21,28 +21,18 @@ cached function does not depend on where this process loaded the FMU.
 """
 
 import hashlib
-import os
 import time
 
 import numpy as np
 
-from uuv.core.errors import UserError
-from uuv.mavlink import lean, wire
-from uuv.mavlink.signing import cache_root
+from uuv.mavlink import jit, lean, wire
 
 from . import fast_answer
 from .fast_answer import _MODE_AT, COMMAND, COMMAND_PAYLOAD, ODOMETRY, FastAnswer
 
-os.environ.setdefault("NUMBA_CACHE_DIR", str(cache_root() / "numba"))  # as the controller's kernel
-try:
-    import numba
-    from llvmlite import ir  # numba's
-    from numba.core import types
-except ImportError:
-    raise UserError("[controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]' (or use kernel = "
-                    "'reference')") from None
-
-numba.core.config.reload_config()  # a no-op unless NUMBA_CACHE_DIR changed since numba read it
+numba = jit.load_numba()  # the controller's kernel's cache and error
+from llvmlite import ir  # numba's, there once numba is
+from numba.core import types
 
 KEY_LEN = 32  # the frame buffer starts with the signing key: SHA-256(key + frame) is then one call
 FRAMED, NOT_MINE, FMU_FAILED, TOO_LARGE = 0, 1, 2, 3  # what the compiled call returns; TOO_LARGE: a
@@ -76,16 +66,7 @@ def _c_call(typingctx, address, a, b, c, d):
     return types.int64(address, *arguments), codegen
 
 
-@numba.njit(cache=True, nogil=True)
-def _crc(data, start, end, extra):
-    """CRC-16/MCRF4XX of data[start:end] then `extra` (MAVLink's X.25 `crc_accumulate`; `lean` uses fastcrc's)."""
-    value = 0xFFFF
-    for i in range(start, end + 1):
-        byte = data[i] if i < end else extra
-        tmp = (byte ^ (value & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        value = ((value >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return value
+_crc = numba.njit(cache=True, nogil=True)(jit.crc)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -111,7 +92,9 @@ def _control(frame, i):
 
 
 def _compile(signed_flag: int, state_length: int):
-    """The compiled answer; only plain numbers are closed over (the cache's key pickles them)."""
+    """The compiled answer; only plain numbers are closed over (the cache's key pickles them), the stamp
+    of `jit.crc`'s file among them: a change there compiles the answer again."""
+    stamp = jit.stamp()
     command_id, command_extra = COMMAND.id, COMMAND.crc_extra
     odometry_extra, magic, armed = ODOMETRY.crc_extra, lean.MAGIC_V2, fast_answer.ARMED
     payload_length, mode_at, signature_len = COMMAND_PAYLOAD, _MODE_AT, lean.SIGNATURE_LEN
@@ -124,6 +107,8 @@ def _compile(signed_flag: int, state_length: int):
     @numba.njit(signature, cache=True, nogil=True)
     def answer(frame, io, fio, tau, vr_tau, current, vr_current, ocean, outputs, vr_out, out):
         """The answer to one command datagram (see the module's docstring); NOT_MINE before any state moves."""
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return NOT_MINE
         signed = io[IO_SIGNED]
         n = frame.shape[0]
         if (n != 12 + payload_length + (signature_len if signed else 0) or frame[0] != magic

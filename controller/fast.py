@@ -28,12 +28,12 @@ reference stays the default, and the shipped scenarios fly it bit for bit.
 The reference modules stay the readable definition of the law; this file must follow them.
 """
 
-import os
 from operator import itemgetter
 
 import numpy as np
 
 from uuv.core.errors import UserError
+from uuv.mavlink.jit import load_numba
 
 # --- configuration layout (ci: int64, cf: float64) ---------------------------------------------------
 I_LAW, I_TRAJ, I_SCALED, I_SIGN_AWARE, I_RESTORING, I_DISTURBANCE, I_ROBUST, I_PROJECTION, I_NAV, \
@@ -136,23 +136,8 @@ class FastKernelError(UserError):
 
 
 def _numba():
-    """numba, its on-disk cache under UUV_COSIM_CACHE/numba (unless NUMBA_CACHE_DIR says otherwise),
-    even when numba was imported before (its config re-read here). Why: numba reads NUMBA_CACHE_DIR once
-    at import; a process that imported it first (a notebook, or a test's `importorskip`) cached its
-    kernels next to the sources while the sweep's worker processes, started fresh, looked in
-    UUV_COSIM_CACHE/numba and each compiled the batched loop again (measured: a 12-run sweep test
-    took 296 s with the workers' cache cold, 30 s warm, at a load average of 7-10)."""
-    if "NUMBA_CACHE_DIR" not in os.environ:
-        root = os.environ.get("UUV_COSIM_CACHE") or os.path.join(
-            os.environ.get("XDG_CACHE_HOME", os.path.join(os.path.expanduser("~"), ".cache")), "uuv-cosim")
-        os.environ["NUMBA_CACHE_DIR"] = os.path.join(root, "numba")
-    try:
-        import numba
-    except ImportError:
-        raise FastKernelError("[controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]' "
-                              "(or use kernel = 'reference')") from None
-    numba.core.config.reload_config()  # a no-op unless a NUMBA_ variable changed since numba read them
-    return numba
+    """numba, its cache under UUV_COSIM_CACHE/numba (`uuv.mavlink.jit.load_numba`); FastKernelError without it."""
+    return load_numba(FastKernelError)
 
 
 _KERNEL = None

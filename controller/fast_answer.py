@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from uuv.mavlink import lean, wire
+from uuv.mavlink import jit, lean, wire
 
 from . import _fast_kernel, fast
 
@@ -60,22 +60,12 @@ N_F = 22
 
 
 def _stamp() -> int:
-    """A hash of the fast kernel's sources, closed over by the compiled function (see above)."""
+    """A hash of the sources the compiled function calls into, which it closes over (see above)."""
     here = Path(__file__).parent
-    digest = hashlib.sha256(b"".join((here / name).read_bytes() for name in ("fast.py", "_fast_kernel.py")))
-    return int.from_bytes(digest.digest()[:7], "little")
+    return jit.stamp(here / "fast.py", here / "_fast_kernel.py")
 
 
-@numba.njit(cache=True, nogil=True)
-def _crc(data, start, end, extra):
-    """CRC-16/MCRF4XX of data[start:end] then `extra` (MAVLink's X.25 `crc_accumulate`; `lean` uses fastcrc's)."""
-    value = 0xFFFF
-    for i in range(start, end + 1):
-        byte = data[i] if i < end else extra
-        tmp = (byte ^ (value & 0xFF)) & 0xFF
-        tmp = (tmp ^ (tmp << 4)) & 0xFF
-        value = ((value >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
-    return value
+_crc = numba.njit(cache=True, nogil=True)(jit.crc)
 
 
 def _compile():
