@@ -8,7 +8,11 @@ the state's `count_out`, `_log_state` -- and the idle-time writing of what they 
 import sys
 from pathlib import Path
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from uuv.runlog import step_log_bench
+
+RECEIVED = mavlink.MAVLink_hil_actuator_controls_message.id  # the frames the bridge answers
 
 
 def _bridge(scenario, path: Path, commands: list[bytes]) -> tuple[float, float]:
@@ -41,5 +45,10 @@ def _bridge(scenario, path: Path, commands: list[bytes]) -> tuple[float, float]:
         return step_log_bench.timed(vehicle, commands, answer, log_step)
 
 
+def log_costs(log: str, steps: int = 1500, rounds: int = 3) -> tuple[float, float]:
+    """The best round's (calls, writing) in us a step over `steps` frames bridge's `log` received (`uuv bench`)."""
+    return min(step_log_bench.log_costs(log, RECEIVED, _bridge, steps, rounds), key=sum)
+
+
 if __name__ == "__main__":
-    step_log_bench.main(sys.argv[1:], "bridge", 93, _bridge)
+    step_log_bench.main(sys.argv[1:], "bridge", RECEIVED, _bridge)

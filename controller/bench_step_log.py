@@ -8,7 +8,11 @@ idle-time writing of what they queued.
 import sys
 from pathlib import Path
 
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
 from uuv.runlog import step_log_bench
+
+RECEIVED = mavlink.MAVLink_odometry_message.id  # the frames the controller answers
 
 
 def _controller(scenario, path: Path, states: list[bytes]) -> tuple[float, float]:
@@ -33,5 +37,10 @@ def _controller(scenario, path: Path, states: list[bytes]) -> tuple[float, float
     return step_log_bench.timed(process, states, answer, log_step)
 
 
+def log_costs(log: str, steps: int = 1500, rounds: int = 3) -> tuple[float, float]:
+    """The best round's (calls, writing) in us a step over `steps` frames controller's `log` received (`uuv bench`)."""
+    return min(step_log_bench.log_costs(log, RECEIVED, _controller, steps, rounds), key=sum)
+
+
 if __name__ == "__main__":
-    step_log_bench.main(sys.argv[1:], "controller", 331, _controller)
+    step_log_bench.main(sys.argv[1:], "controller", RECEIVED, _controller)

@@ -152,10 +152,11 @@ def test_controller_never_imports_fmpy_or_the_plant():
 def test_the_entry_points_are_the_two_processes():
     expected = {
         "uuv.bridge": {"plant": "bridge.plant:plant_from_scenario", "process": "bridge.profiles:serve",
-                       "step_costs": "bridge.bench:step_costs"},
+                       "step_costs": "bridge.bench:step_costs", "step_log": "bridge.bench_step_log:log_costs"},
         "uuv.controller": {"closed_loop": "controller.closed_loop:simulate", "node": "controller.node:Controller",
                            "batch": "controller.batch:simulate_batch", "process": "controller.profiles:serve",
-                           "step_costs": "controller.bench:step_costs"},
+                           "step_costs": "controller.bench:step_costs",
+                           "step_log": "controller.bench_step_log:log_costs"},
     }
     for group, names in expected.items():
         assert {ep.name: ep.value for ep in entry_points(group=group)} == names, group

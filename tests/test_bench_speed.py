@@ -35,3 +35,25 @@ def test_the_repeated_batch_figure_still_flies_what_runs_alone_fly(capsys):
     assert figures["identical"] and figures["us_batched"] > 0
     assert figures["real_time_per_core"] == pytest.approx(0.01 * 1e6 / figures["us_batched"])
     assert "trajectories identical" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_the_step_log_figures_replay_the_frames_each_process_received(tmp_path):
+    """`uuv bench`'s log-work line: each process's `step_log` entry point replays the frames its log of
+    a real fast-kernel run holds as received (ODOMETRY for the controller, the commands for the bridge)
+    through its per-step logging, and gives the calls' and the writing's CPU a step."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    from uuv.cli.plugins import load
+    from uuv.mavlink import lean
+    from uuv.runlog.step_log_bench import received_frames
+
+    scenario = load_scenario("paper_bgf", {"run.duration": 0.3, "controller.kernel": "fast"})
+    logs = tmp_path / "lean"
+    assert _mavlink_runs(scenario, tmp_path, repeats=1, wires=("lean",))["lean"]["exit_code"] == 0
+    for process, cls in (("controller", mavlink.MAVLink_odometry_message),
+                         ("bridge", mavlink.MAVLink_hil_actuator_controls_message)):
+        frames = received_frames(str(logs / f"{process}.mcap"), cls.id, 20)
+        assert len(frames) == 20 and {type(lean.decode(f)) for f in frames} == {cls}
+        calls, writing = load(process, "step_log")(str(logs / f"{process}.mcap"), steps=20, rounds=1)
+        assert 0 < calls < 1e4 and 0 < writing < 1e4, (process, calls, writing)

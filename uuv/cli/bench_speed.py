@@ -185,6 +185,13 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
         print(f"  over MAVLink, kernel = fast, lean: {loop:6.1f} us a step = {scenario.run.duration / run['loop_wall_s']:5.1f}x "
               f"real time (target >= 100x); {ratio:4.2f}x (ping-pong + fast in-process step) (target <= 2x); round trip "
               f"median {run['round_trip_ms']['median'] * 1e3:6.1f} us; CPU of both {figures['mavlink_cpu_us_fast']:6.1f} us a step")
+        fast_logs = Path(folder) / "fast" / "lean"
+        logs = {p: load(p, "step_log")(str(fast_logs / f"{p}.mcap"), rounds=repeats) for p in ("controller", "bridge")}
+        figures["step_log_us"] = {p: sum(cost) for p, cost in logs.items()}
+        print("    log work a lockstep step      : " + ", ".join(
+            f"{p} {sum(cost):5.1f} us (calls {cost[0]:.1f} + idle-time writing {cost[1]:.1f})" for p, cost in logs.items())
+            + f"; each process does its own within a step, so neither may exceed the <= 2x step, "
+              f"{2 * (figures['ping_pong_us'] + figures['in_process_step_us_fast']):.1f} us")
         reads = _load_run_costs(Path(folder) / "lean", repeats)
     figures["load_run"] = reads
     print(f"  load_run, {scenario.run.duration:.0f}-s run             : old {reads['old']:6.2f} s, new {reads['new']:6.2f} s: "

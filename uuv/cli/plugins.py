@@ -6,11 +6,11 @@ register a controller (or a vehicle) of its own. What each side offers:
 
 - `uuv.bridge`: `plant` (`plant_from_scenario(scenario)`, a context manager), `process` (the `uuv
   bridge` process, `serve(scenario, url, log, ..., wire="lean" | "pymavlink")`), `step_costs` (the
-  FMU's benchmark figures).
+  FMU's benchmark figures), `step_log` (`log_costs(bridge_log)`: its log work a lockstep step).
 - `uuv.controller`: `closed_loop` (`simulate(scenario, plant, duration)`), `batch`
   (`simulate_batch(scenarios, plants, duration)`: many runs at once, a `Run` or an exception each,
   the plants `bridge.plant.Plant`s), `node` (the controller class a MAVLink process drives),
-  `process` (the `uuv controller` process, with the same `wire`), `step_costs` (its benchmark).
+  `process` (the `uuv controller` process, with the same `wire`), `step_costs` (its benchmark), `step_log` (as the bridge's).
 """
 
 from importlib.metadata import entry_points

@@ -51,15 +51,20 @@ def timed(owner, frames: list[bytes], answer, log_step) -> tuple[float, float]:
     return calls / len(frames) / 1e3, writing / len(frames) / 1e3
 
 
-def main(argv: list[str], process: str, msgid: int, measure) -> None:
-    """`python -m PROCESS.bench_step_log LOG [STEPS [ROUNDS]]`: `measure(scenario, path, frames)` gives
-    (calls, writing) in us a step; fast-kernel paper_bgf, as the log was flown."""
+def log_costs(log: str, msgid: int, measure, steps: int = 1500, rounds: int = 3) -> list[tuple[float, float]]:
+    """(calls, writing) in us a step of each round, `measure(scenario, path, frames)` over the first
+    `steps` frames of `msgid` received in `log`; fast-kernel paper_bgf, as `uuv bench` flies it."""
     from uuv.scenario import load_scenario
-    steps, rounds = int(argv[1]) if len(argv) > 1 else 1500, int(argv[2]) if len(argv) > 2 else 3
     scenario = load_scenario("paper_bgf").updated({"controller.kernel": "fast", "run.duration": 600.0})
-    frames = received_frames(argv[0], msgid, steps)
+    frames = received_frames(log, msgid, steps)
     out = Path(tempfile.mkdtemp(prefix="uuv-bench-step-log-"))
-    figures = [measure(scenario, out / f"{r}.mcap", frames) for r in range(rounds)]
+    return [measure(scenario, out / f"{r}.mcap", frames) for r in range(rounds)]
+
+
+def main(argv: list[str], process: str, msgid: int, measure) -> None:
+    """`python -m PROCESS.bench_step_log LOG [STEPS [ROUNDS]]`: the best round printed."""
+    steps, rounds = int(argv[1]) if len(argv) > 1 else 1500, int(argv[2]) if len(argv) > 2 else 3
+    figures = log_costs(argv[0], msgid, measure, steps, rounds)
     best = min(figures, key=sum)
     print(f"{process}: calls {best[0]:.1f} us + writing {best[1]:.1f} us = {sum(best):.1f} us a step "
           f"(best of {rounds}; all: {', '.join(f'{sum(f):.1f}' for f in figures)})")
