@@ -149,6 +149,7 @@ def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, si
     _same_logs_and_counts(tmp_path, ("fast", "general"), signed)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "signed"), [("paper_bgf", False), ("paper_bgf", True), ("varying_current", True)])
 def test_the_compiled_answer_logs_and_counts_what_the_python_answer_and_the_general_path_do(tmp_path, name, signed):
     """kernel = "fast": the bridge answers in one compiled call (`bridge/compiled_answer.py`); its run
@@ -250,6 +251,7 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
     assert answer(good) is None  # answered: what follows is the next step's, for the general path
 
 
+@pytest.mark.slow
 def test_a_failing_fmu_call_in_the_compiled_answer_ends_the_run_as_elsewhere(tmp_path):
     """The FMU's doStep failing under the compiled answer (kernel = "fast") ends the run as it ends under
     the Python answer and the general path: the same exit codes, outcome, summary counters, /log lines

@@ -131,6 +131,7 @@ SCENARIOS = [("paper_bgf", "fast"), ("paper_bgf", "reference"), ("current_spiral
              ("bluerov2_heavy", "fast")]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name, kernel", SCENARIOS)
 def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_path, name, kernel):
     if kernel == "fast":
