@@ -14,6 +14,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 pytest.importorskip("numba")
 
+from test_bridge_fast_answer import declines_a_stranger_and_an_unawaited_command
+
 from bridge import compiled_answer
 from bridge.compiled_answer import CompiledAnswer
 from bridge.fast_answer import STATE_VALUES, FastAnswer
@@ -193,12 +195,7 @@ def test_the_compiled_answer_declines_what_is_not_the_common_case_with_nothing_m
         assert sent == calls == [] and (v.signing is None or v.signing.streams == {}), what
         assert np.array_equal(_bits(v.plant.outputs), _bits(before)) and v.plant.time == 0.0, what
         assert (v.k, mav.seq, mav.total_packets_sent) == (0, 0, 0), what
-    v.link.transport.last_sender = ("127.0.0.1", 6)
-    assert answer(good) is None and sent == []  # from another address
-    v.link.transport.last_sender = ("127.0.0.1", 5)
-    v._waiting = None
-    assert answer(good) is None and sent == []  # not waiting for a command
-    v._waiting = (0.0, 0)
+    declines_a_stranger_and_an_unawaited_command(v, answer, good, sent)
     assert CompiledAnswer(v, last_step=0).answer(good) is None and sent == []  # at the time limit's step
     assert answer(good) is ANSWERED and len(sent) == 1
     assert answer(command(10_000)) is None  # answered: what follows is the next step's, for the general path

@@ -198,6 +198,17 @@ def _vehicle(signing, frames: list):
     return v
 
 
+def declines_a_stranger_and_an_unawaited_command(vehicle, answer, good: bytes, sent: list) -> None:
+    """`answer` leaves `good` to the general path, sending nothing, when it comes from another address
+    than the latched peer's (port 5) or when the vehicle waits for no command; the vehicle is left waiting."""
+    vehicle.link.transport.last_sender = ("127.0.0.1", 6)
+    assert answer(good) is None and sent == []  # from another address
+    vehicle.link.transport.last_sender = ("127.0.0.1", 5)
+    vehicle._waiting = None
+    assert answer(good) is None and sent == []  # not waiting for a command
+    vehicle._waiting = (0.0, 0)
+
+
 @pytest.mark.parametrize("signed", [False, True])
 def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace(signed):
     """Every datagram that is not a whole armed command of the peer for the awaited step, with a good
@@ -238,12 +249,7 @@ def test_the_fast_answer_takes_only_the_common_case_and_declines_without_a_trace
     for what, data in declined.items():
         assert answer(data) is None, what
         assert frames == [] and (signing is None or signing.streams == {}), what
-    vehicle.link.transport.last_sender = ("127.0.0.1", 6)
-    assert answer(good) is None and frames == []  # from another address
-    vehicle.link.transport.last_sender = ("127.0.0.1", 5)
-    vehicle._waiting = None
-    assert answer(good) is None and frames == []  # not waiting for a command
-    vehicle._waiting = (0.0, 0)
+    declines_a_stranger_and_an_unawaited_command(vehicle, answer, good, frames)
     assert answer(good) is ANSWERED
     kinds = [f[0] if isinstance(f, tuple) else "sent" for f in frames]
     assert kinds == ["drive", "step", "sent", "count", "accepted", "stepped", "count_out", "logged"]
