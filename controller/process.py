@@ -17,7 +17,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.core.metrics import TrackingFigures
-from uuv.core.quaternion import Rquat
+from uuv.core.quaternion import Rquat, Rquat_times
 from uuv.mavlink import exit_codes, lean, wire
 from uuv.mavlink.handover import CONNECTED
 from uuv.mavlink.lifetime import LinkedProcess
@@ -39,25 +39,13 @@ TRACKING_FIELDS = ("time", "pos_error", "attitude_error", "tau_requested", "tau_
                    "sigma_dot", "a_hat")  # what `TrackingFigures.add` takes, in its order
 
 
-def rotated(q, v) -> list:
-    """R(q) v, the body vector `v` in NED, as v + 2 eta (eps x v) + 2 eps x (eps x v) in floats: the
-    same rotation as `Rquat(q) @ v` (the law's R = I + 2 eta S + 2 S^2, CONTROL.md), ~1 us where the
-    matrix costs ~6 us of small numpy calls, and within 6 ulps of max |v_i| of it (rounding only;
-    tests/test_lean_log.py bounds it at 8)."""
-    eta, e1, e2, e3 = q
-    x, y, z = v
-    c1, c2, c3 = e2 * z - e3 * y, e3 * x - e1 * z, e1 * y - e2 * x
-    return [x + 2.0 * (eta * c1 + e2 * c3 - e3 * c2), y + 2.0 * (eta * c2 + e3 * c1 - e1 * c3),
-            z + 2.0 * (eta * c3 + e1 * c2 - e2 * c1)]
-
-
 def state_message(sim_ns: int, s) -> dict:
     """`/controller/state` of one step `s` (a ControllerState, or the fast kernel's row by name);
-    `pos_dot_d` is `rotated(quat_d, nu_d[:3])`, not the matrix product (see `rotated`)."""
+    `pos_dot_d` is `Rquat_times(quat_d, nu_d[:3])`, not the matrix product (see `Rquat_times`)."""
     (time, sigma, sigma_dot, sigma_ddot, pos_d, quat_d, nu_d, nu_r, pos_err, quat_err, s_, a_hat, P_norm, forgetting,
      e1, margin, tau) = s.fields(STATE_FIELDS)
     return {"time": time, "sigma": sigma, "sigma_dot": sigma_dot, "sigma_ddot": sigma_ddot, "pos_d": pos_d,
-            "quat_d": quat_d, "pos_dot_d": rotated(quat_d.tolist(), nu_d[:3].tolist()), "omega_d": nu_d[3:], "nu_r": nu_r,
+            "quat_d": quat_d, "pos_dot_d": Rquat_times(quat_d.tolist(), nu_d[:3].tolist()), "omega_d": nu_d[3:], "nu_r": nu_r,
             "pos_err": pos_err, "quat_err": quat_err, "s": s_, "a_hat": a_hat, "P_norm": P_norm, "lambda": forgetting,
             "e1": e1, "margin": margin, "tau": tau}
 

@@ -16,8 +16,8 @@ import pytest
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from controller.process import ControllerProcess, reference_report, rotated
-from uuv.core.quaternion import Rquat
+from controller.process import ControllerProcess, reference_report
+from uuv.core.quaternion import Rquat, Rquat_times
 from uuv.mavlink import wire
 from uuv.runlog.writer import RunLog
 from uuv.scenario import load_scenario
@@ -157,7 +157,7 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
 
 
 def test_pos_dot_d_is_rquats_product_within_a_few_ulps():
-    """`/controller/state`'s pos_dot_d (`rotated`, the rotation written out) against `Rquat(q) @ v`:
+    """`/controller/state`'s pos_dot_d (`Rquat_times`, the rotation written out) against `Rquat(q) @ v`:
     rounding only, at most 8 ulps of the largest component (6 seen)."""
     rng = np.random.default_rng(14)
     worst = 0.0
@@ -165,7 +165,7 @@ def test_pos_dot_d_is_rquats_product_within_a_few_ulps():
         q = rng.normal(size=4)
         q /= np.linalg.norm(q)
         v = rng.normal(size=3) * 10.0 ** rng.integers(-3, 4)
-        difference = np.abs(np.array(rotated(q.tolist(), v.tolist())) - Rquat(q) @ v)
+        difference = np.abs(np.array(Rquat_times(q.tolist(), v.tolist())) - Rquat(q) @ v)
         worst = max(worst, float(np.max(difference) / np.spacing(np.max(np.abs(v)))))
     assert worst <= 8.0
 

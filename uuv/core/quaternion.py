@@ -24,6 +24,18 @@ def Rquat(q) -> np.ndarray:
     return _I3 + 2.0 * (q[0] * S + S @ S)
 
 
+def Rquat_times(q, v) -> list:
+    """R(q) v, the body vector `v` in NED, as v + 2 eta (eps x v) + 2 eps x (eps x v) in floats: the
+    same rotation as `Rquat(q) @ v` (the law's R = I + 2 eta S + 2 S^2, CONTROL.md), ~1 us where the
+    matrix costs ~6 us of small numpy calls, and within 6 ulps of max |v_i| of it (rounding only;
+    tests/test_lean_log.py bounds it at 8): `/controller/state`'s pos_dot_d."""
+    eta, e1, e2, e3 = q
+    x, y, z = v
+    c1, c2, c3 = e2 * z - e3 * y, e3 * x - e1 * z, e1 * y - e2 * x
+    return [x + 2.0 * (eta * c1 + e2 * c3 - e3 * c2), y + 2.0 * (eta * c2 + e3 * c1 - e1 * c3),
+            z + 2.0 * (eta * c3 + e1 * c2 - e2 * c1)]
+
+
 def Tquat(q) -> np.ndarray:
     """Quaternion rate matrix, q_dot = T(q) omega, T = 1/2 [-eps^T ; eta I + S(eps)] (4x3).
 
