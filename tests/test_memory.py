@@ -1,8 +1,8 @@
 """Memory stays flat over a long lockstep run (issue 11, item 8): hardware-in-the-loop runs last hours.
 
 Measured on real processes (`uuv bridge` and `uuv controller` over UDP): the RSS of each once warmed
-up (8 s flown) and again late in the flight (34 s of 40), as a ratio, each while the run waits at that
-step (`cosim.Relay` holds the controller's commands: reading the growing log could find 34 s after the end); the run's last moments (the
+up (8 s flown) and again late in the flight (64 s of 70), as a ratio, each while the run waits at that
+step (`cosim.Relay` holds the controller's commands: reading the growing log could find 64 s after the end); the run's last moments (the
 summary, the log's index) are left out: they cost ~1 MB once, not per step. Earlier tracemalloc diffs
 found the controller's timing reservoirs growing 32 B a sample (x1.0076 from 10 s to 50 s, bounded
 since) and the bridge's /scene path, which still grows until 200 s by design (at most 2000 points;
@@ -26,7 +26,7 @@ from robust import rss_kb
 from uuv.runlog.reader import read_run
 from uuv.runlog.writer import IDLE_MAX_QUEUE
 
-WARM_S, LATE_S, DURATION_S = 8.0, 34.0, 40.0  # 4000 steps at dt = 10 ms
+WARM_S, LATE_S, DURATION_S = 8.0, 64.0, 70.0  # 7000 steps at dt = 10 ms
 HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is their Theil-Sen slope (`growth`)
 # From WARM_S to LATE_S; before: see the docstring. With coverage measuring the children
 # (`pytest --cov`) the new code grew x1.0032-1.0060 (controller) and up to x1.0082 (bridge), x1.0006-1.0015 and
@@ -35,7 +35,12 @@ HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is th
 # x1.013, in one full suite of three, x1.0017-1.0019 in seven runs alone) moves one increment only, and
 # the allocator's ups and downs (the controller's 70.75 -> 70.69 -> 71.19 -> 70.72 -> 71.24 MB in one full suite:
 # x1.0125 as 4 x the median increment, x1.0042 as the slope) move few of the ten slopes between pairs of reads.
-BOUNDS = {"controller": 1.01, "bridge": 1.012}
+# But a jump in mid-run moves 6 of the 10 slopes: the bridge's 49.39 -> 49.70 -> 49.45 -> 49.71 -> 50.13 MB
+# read x1.0133 in one full suite of four against the 1.012 it had over 8-34 s (x1.0016-1.0024 alone, the
+# same code). So the window is 8-64 s and the bounds were scaled with it (x 56 / 26): a leak of a given
+# size a step reads as before, and one jump of up to ~1.2 MB (the bridge) fits.
+WINDOW_SCALE = (LATE_S - WARM_S) / 26.0
+BOUNDS = {"controller": 1 + 0.010 * WINDOW_SCALE, "bridge": 1 + 0.012 * WINDOW_SCALE}
 
 
 def growth(kb: list) -> float:
@@ -55,10 +60,11 @@ def _rss(pid):
 
 def test_the_growth_sees_a_leak_not_the_allocators_ups_and_downs():
     """A steady leak of 0.5 MB between reads reads as its whole 2 MB; the series that failed a full suite
-    as 4 x the median increment (x1.0125) reads within the controller's bound."""
+    as 4 x the median increment (x1.0125) reads within the controller's bound, and the bridge's jump within its."""
     assert growth([1000.0, 1500.0, 2000.0, 2500.0, 3000.0]) == pytest.approx(3.0)
     assert growth([70.75, 70.69, 71.19, 70.72, 71.24]) < BOUNDS["controller"]
     assert growth([70.75, 70.69, 71.19, 71.72, 72.24]) > BOUNDS["controller"]  # the same, then growing
+    assert growth([49.39, 49.70, 49.45, 49.71, 50.13]) < BOUNDS["bridge"]  # the jump that failed at 8-34 s
 
 
 @pytest.mark.slow
