@@ -201,6 +201,33 @@ def test_one_receive_reads_every_datagram_the_peer_has_queued(pair):
     assert not vehicle.transport.peer_waiting() and vehicle.receive(0.01) == []
 
 
+def test_what_the_peer_sent_just_before_the_latch_comes_before_what_it_sent_after(pair):
+    """At the latch the peer gets a socket of its own, and what it sends from then on goes there; what it
+    sent just before still waits on the shared queue. That comes first: once, in a full suite, the
+    bridge's STATUSTEXT (sent just before the controller latched it) came after its first ODOMETRY.
+    A stranger's datagram read on the way is still handled, on the general path."""
+    vehicle, controller, port, _ = pair
+    controller.send(wire.heartbeat(vehicle=False))
+    peer = receive_one(vehicle)[0].address
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        controller.send(wire.actuator_controls(1, np.zeros(6), np.ones(6)))
+        stranger.sendto(packed(wire.heartbeat(vehicle=False), system=7), ("127.0.0.1", port))
+        controller.send(wire.actuator_controls(2, np.zeros(6), np.ones(6)))
+        time.sleep(0.05)  # all three on the shared queue
+        vehicle.reply_to(peer)
+        assert vehicle.transport.isolated and vehicle.transport.peer_waiting()
+        controller.send(wire.actuator_controls(3, np.zeros(6), np.ones(6)))  # to the peer's own socket
+        time.sleep(0.05)
+        handled = sum(vehicle.rejected.values()) + sum(vehicle.received.values())
+        got = vehicle.receive(0.05) + vehicle.receive(0.05)
+        assert [m.time_usec for m in got if m.get_type() == "HIL_ACTUATOR_CONTROLS"] == [1, 2, 3]
+        assert sum(vehicle.rejected.values()) + sum(vehicle.received.values()) == handled + 4  # the stranger's too
+        assert not vehicle.transport.early and not vehicle.transport.peer_waiting()
+    finally:
+        stranger.close()
+
+
 def test_bad_urls_and_busy_ports_give_clear_errors():
     with pytest.raises(LinkError, match="needs HOST:PORT"):
         Link("udpin:nowhere", system=1, component=1)

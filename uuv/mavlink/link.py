@@ -198,6 +198,7 @@ class _UdpTransport:
         self.last_sender = None
         self._peer_sock: socket.socket | None = None  # the latched peer's own queue
         self._peer_poll = None  # a poll object on it: `peer_waiting`
+        self._early_peer, self._early_others = [], []  # (data, sender) read at the latch: `_sort_early`
         self.drops = _KernelDrops(self.sock)
 
     def fileno(self) -> int:
@@ -230,11 +231,24 @@ class _UdpTransport:
 
     def read(self) -> bytes | None:
         """One whole datagram from anyone (the peer's too, until it is latched), or None."""
+        if self._early_others:
+            return self._early(self._early_others)
         return self._read(self.sock)
 
     def read_peer(self) -> bytes | None:
         """One whole datagram from the latched peer's own queue, or None."""
+        if self._early_peer:
+            return self._early(self._early_peer)
         return None if self._peer_sock is None else self._read(self._peer_sock)
+
+    @property
+    def early(self) -> bool:
+        """Datagrams read off the shared queue at the latch are waiting (`_sort_early`)."""
+        return bool(self._early_peer or self._early_others)
+
+    def _early(self, queue: list) -> bytes:
+        data, self.last_sender = queue.pop(0)
+        return data
 
     def _read(self, sock: socket.socket) -> bytes | None:
         try:
@@ -247,7 +261,7 @@ class _UdpTransport:
         """Whether the latched peer's queue holds a datagram: a poll object made once, 1.7 us against
         3.7 for `select` and 4.9 for the read that fails with EAGAIN (side by side, loaded), which the
         lockstep loop would otherwise make after each datagram of the peer's."""
-        return self._peer_poll is not None and bool(self._peer_poll.poll(0))
+        return bool(self._early_peer) or (self._peer_poll is not None and bool(self._peer_poll.poll(0)))
 
     def reply_to(self, address) -> None:
         """Latch `address` as the peer: replies go there, and its datagrams get a queue of their own."""
@@ -285,6 +299,23 @@ class _UdpTransport:
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEPORT, 0)
             except (OSError, AttributeError):
                 pass
+        if self._peer_sock is not None:
+            self._sort_early(address)
+
+    def _sort_early(self, address) -> None:
+        """What the peer sent before its socket was connected waits on the shared queue, ahead of all
+        its socket will get: read it now (up to PEER_BUDGET datagrams), so `read_peer` gives it first.
+        Without this, a datagram sent just before the latch came after one sent just after it (the
+        bridge's STATUSTEXT after its first ODOMETRY, seen once in a full suite). The others' datagrams
+        read on the way keep their turn on the general path (`read`, budgeted as before)."""
+        pending = self._early_peer + self._early_others
+        for _ in range(PEER_BUDGET):
+            try:
+                pending.append(self.drops.receive(self.sock))
+            except (BlockingIOError, ConnectionRefusedError):
+                break
+        self._early_peer = [item for item in pending if item[1] == address]
+        self._early_others = [item for item in pending if item[1] != address]
 
     def write(self, data: bytes) -> None:
         if self.peer is not None:
@@ -319,7 +350,7 @@ class _MavutilTransport:
     def readers(self) -> list:
         return [self]
 
-    isolated = False
+    isolated = early = False
 
     @property
     def local_url(self) -> str:
@@ -470,7 +501,7 @@ class Link:
         datagram on the general path. A handled datagram ends the peer's reads: the bridge's fast path
         answers one command a step, and a command that came during its work after the send would
         otherwise go to the general path (about half of them with a fast controller)."""
-        quiet = self._wait(timeout) if timeout > 0 else False
+        quiet = self._wait(timeout) if timeout > 0 and not self.transport.early else False
         messages, transport, general = [], self.transport, False
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
