@@ -1,11 +1,17 @@
+import shutil
 import subprocess
-import sys
+import tempfile
+from pathlib import Path
 
+import background
 import pytest
 
 from fmu_src.build import cached_fmu
 
-CROSS_BUILD = pytest.StashKey[subprocess.Popen]()
+BACKGROUND = pytest.StashKey[subprocess.Popen]()
+COLD_RUN = pytest.StashKey[Path]()
+# the test files that compile numba's kernels from a cold cache first
+WARM_NUMBA_FOR = {"test_batch.py", "test_bench_speed.py", "test_bridge_compiled_answer.py", "test_fast_kernel.py"}
 
 
 @pytest.fixture(scope="session")
@@ -19,28 +25,41 @@ def pytest_configure(config):
 
 
 def pytest_collection_finish(session):
-    """The multi-platform FMUs start building in the background as soon as the suite knows it needs
-    them: on a fresh machine Zig first builds MinGW's C runtime for win64 (121 s of a cold build, the
-    other targets 5-7 s each, measured), and the tests before test_fmu_platforms leave a core mostly
-    idle (load average ~1.1 on 2 cores during the suite). `cross_built` waits for it; a failed
-    background build changes nothing: the fixtures build again and raise as they would have."""
-    if any(item.path.name == "test_fmu_platforms.py" for item in session.items):
-        session.config.stash[CROSS_BUILD] = subprocess.Popen(
-            [sys.executable, "-c", "from fmu_src.build import PLATFORMS, cached_fmu\n"
-                                   "for fmi in (2, 3):\n    cached_fmu(fmi, tuple(PLATFORMS))\n"],
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    """The slowest set-ups start in the background as soon as the suite knows it needs them (see
+    `background`): the numba kernels, the cold fast-kernel run and the multi-platform FMUs. `cold_fast_run` and
+    `cross_built` wait for them."""
+    warm = any(item.path.name in WARM_NUMBA_FOR for item in session.items)
+    cold = any("fast_run" in getattr(item, "fixturenames", ()) for item in session.items)
+    cross = any(item.path.name == "test_fmu_platforms.py" for item in session.items)
+    out = Path(tempfile.mkdtemp(prefix="uuv-cold-fast-")) if cold else None
+    child = background.start(warm, out, cross)
+    if child is not None:
+        session.config.stash[BACKGROUND] = child
+    if out is not None:
+        session.config.stash[COLD_RUN] = out
 
 
 def pytest_unconfigure(config):
-    build = config.stash.get(CROSS_BUILD, None)
-    if build is not None and build.poll() is None:  # the session ended first (-x, Ctrl-C)
-        build.kill()
-        build.wait()
+    child = config.stash.get(BACKGROUND, None)
+    if child is not None and child.poll() is None:  # the session ended first (-x, Ctrl-C)
+        child.kill()
+        child.wait()
+    out = config.stash.get(COLD_RUN, None)
+    if out is not None:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def cold_fast_run(request):
+    """The background's cold fast-kernel run: (its folder, its summary), or None if it failed."""
+    out = request.config.stash.get(COLD_RUN, None)
+    summary = background.cold_run_result(request.config.stash.get(BACKGROUND, None), out)
+    return None if summary is None else (out, summary)
 
 
 @pytest.fixture(scope="session")
 def cross_built(request):
     """Waits for the background cross-build, if this session started one."""
-    build = request.config.stash.get(CROSS_BUILD, None)
-    if build is not None:
-        build.wait()
+    child = request.config.stash.get(BACKGROUND, None)
+    if child is not None:
+        child.wait()

@@ -13,6 +13,8 @@ from collections import Counter
 import jsonschema
 import numpy as np
 import pytest
+import background
+from background import FAST_STEPS
 from cosim import Processes, Relay, plant_trajectory
 from mcap.reader import make_reader
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -153,20 +155,15 @@ def test_both_logs_hold_every_contract_topic_with_valid_messages(run):
                 assert schema_name == TOPICS[topic].schema_name
 
 
-FAST_STEPS = 301  # 3 s of the run, the fast kernel's
-
-
 @pytest.fixture(scope="module")
-def fast_run(scenario, tmp_path_factory):
-    """One `uuv run` with kernel = "fast" from a cold numba cache (its own, empty): the compile that
-    run pays is the one a first run pays, and its log is what the fast kernel logs (the same machine
-    code whether it was just compiled or loaded). Shared by the two tests below: one compile, not two."""
+def fast_run(cold_fast_run, tmp_path_factory):
+    """One `uuv run` with kernel = "fast" from a cold numba cache (`background.cold_fast_run`), as
+    (its run folder, its summary). Started in the background by the suite; where that failed, run here.
+    Shared by the two tests below: one compile, not two."""
+    if cold_fast_run is not None:
+        return cold_fast_run[0] / "run", cold_fast_run[1]
     out = tmp_path_factory.mktemp("fast")
-    with pytest.MonkeyPatch.context() as env:
-        env.setenv("NUMBA_CACHE_DIR", str(out / "numba"))  # cold: nothing compiled yet
-        summary = launch(scenario.updated({"controller.kernel": "fast"}), out / "run",
-                         duration=(FAST_STEPS - 1) * 0.01)
-    return out, summary
+    return out / "run", background.cold_fast_run(out)
 
 
 def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_does(fast_run, logs):
@@ -178,14 +175,14 @@ def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_do
 
     out, summary = fast_run
     assert summary["exit_code"] == 0, summary
-    fast = read_run(out / "run" / "controller.mcap").topics["/controller/state"]
+    fast = read_run(out / "controller.mcap").topics["/controller/state"]
     reference = logs["controller"].topics["/controller/state"][:FAST_STEPS]
     assert len(fast) == FAST_STEPS and [r.log_time for r in fast] == [r.log_time for r in reference]
     for ours, theirs in zip(fast, reference):
         assert ours.message.keys() == theirs.message.keys() == TOPICS["/controller/state"].fields
         for name, value in theirs.message.items():
             assert np.allclose(ours.message[name], value, rtol=1e-7, atol=1e-9), (ours.log_time, name)
-    from_log = tracking(load_run(out / "run"))
+    from_log = tracking(load_run(out))
     for key in ("rms_position_error_m", "rms_attitude_error_rad", "max_position_error_m", "peak_margin"):
         assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
 
@@ -306,7 +303,7 @@ def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(fast
     controller", exit 4). Under `uuv run` the bridge waits as long as the launcher's controller lives."""
     out, summary = fast_run
     assert summary["exit_code"] == 0, summary
-    assert any((out / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
+    assert any((out.parent / "numba").rglob("*.nbi"))  # it did compile, into the cold cache
     assert summary["outcome"] == {"bridge": "complete", "controller": "complete"}
 
 
