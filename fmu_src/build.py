@@ -23,6 +23,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from uuv.core.cache import cache_root
 from uuv.core.errors import UserError
 
 from .variables import MODEL_IDENTIFIER
@@ -100,12 +101,6 @@ def fmi_platform() -> str:
         return "linux64"
     raise FmuBuildError(f"building the FMU is supported on linux x86_64 only, not {sys.platform} "
                         f"{platform.machine()}; its sources/ folder lets `fmpy compile` build it elsewhere")
-
-
-def cache_root() -> Path:
-    root = os.environ.get("UUV_COSIM_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"),
-                                                      "uuv-cosim")
-    return Path(root)
 
 
 def _compiler() -> str:

@@ -11,9 +11,8 @@ import hashlib
 import os
 from pathlib import Path
 
+from uuv.core.cache import cache_root
 from uuv.core.errors import UserError
-
-from .signing import cache_root
 
 MISSING = "[controller] kernel = 'fast' needs numba: pip install 'uuv-cosim[fast]' (or use kernel = 'reference')"
 

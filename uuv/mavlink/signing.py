@@ -36,6 +36,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from uuv.core.cache import cache_root
 from uuv.core.errors import UserError
 
 EPOCH_2015 = 1420070400  # s, Unix time of 2015-01-01 00:00 UTC
@@ -98,12 +99,6 @@ def read_key_fd(fd: int) -> bytes:
     if len(data) != 32:
         raise SigningError(f"signing key pipe (fd {fd}): {len(data)} bytes, not a 32-byte key")
     return data
-
-
-def cache_root() -> Path:
-    root = os.environ.get("UUV_COSIM_CACHE") or Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"),
-                                                      "uuv-cosim")
-    return Path(root)
 
 
 class ReplayWindow:
