@@ -243,8 +243,13 @@ class _UdpTransport:
 
     @property
     def early(self) -> bool:
-        """Datagrams read off the shared queue at the latch are waiting (`_sort_early`)."""
-        return bool(self._early_peer or self._early_others)
+        """The peer's datagrams read off the shared queue at the latch are waiting (`_sort_early`)."""
+        return bool(self._early_peer)
+
+    @property
+    def others_early(self) -> bool:
+        """Others' datagrams read off the shared queue at the latch are waiting (`_sort_early`)."""
+        return bool(self._early_others)
 
     def _early(self, queue: list) -> bytes:
         data, self.last_sender = queue.pop(0)
@@ -350,7 +355,7 @@ class _MavutilTransport:
     def readers(self) -> list:
         return [self]
 
-    isolated = early = False
+    isolated = early = others_early = False
 
     @property
     def local_url(self) -> str:
@@ -501,8 +506,10 @@ class Link:
         datagram on the general path. A handled datagram ends the peer's reads: the bridge's fast path
         answers one command a step, and a command that came during its work after the send would
         otherwise go to the general path (about half of them with a fast controller)."""
-        quiet = self._wait(timeout) if timeout > 0 and not self.transport.early else False
-        messages, transport, general = [], self.transport, False
+        transport = self.transport
+        # the peer's datagrams read at the latch need no wait; the others' are read on their path, budgeted
+        quiet = (self._wait(timeout) if timeout > 0 and not transport.early else False) and not transport.others_early
+        messages, general = [], False
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
                 break
