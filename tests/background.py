@@ -92,20 +92,25 @@ def cold_run_result(child: subprocess.Popen | None, out: Path | None) -> dict | 
 
 
 def main(args: list[str]) -> None:
+    """Each job in turn; one that fails (numba missing, a build error) leaves the next ones to run."""
+    jobs = {"warm-numba": (0, warm_numba), "cold-fast-run": (1, _cold_fast_run_to), "cross-build": (0, cross_build)}
     while args:
-        job = args.pop(0)
-        if job == "warm-numba":
-            warm_numba()
-        elif job == "cold-fast-run":
-            out = Path(args.pop(0))
-            summary = cold_fast_run(out)
-            part = out / (DONE + ".part")
-            part.write_text(json.dumps(summary))
-            part.rename(out / DONE)  # whole or absent: the fixture reads it as soon as it exists
-        elif job == "cross-build":
-            cross_build()
-        else:
-            raise SystemExit(f"background.py: unknown job {job!r}")
+        name = args.pop(0)
+        if name not in jobs:
+            raise SystemExit(f"background.py: unknown job {name!r}")
+        arity, job = jobs[name]
+        job_args = [args.pop(0) for _ in range(arity)]
+        try:
+            job(*job_args)
+        except Exception as e:  # its fixture does the work itself, and reports the error there
+            print(f"background.py: {name} failed: {e!r}", file=sys.stderr)
+
+
+def _cold_fast_run_to(out: str) -> None:
+    summary = cold_fast_run(Path(out))
+    part = Path(out) / (DONE + ".part")
+    part.write_text(json.dumps(summary))
+    part.rename(Path(out) / DONE)  # whole or absent: the fixture reads it as soon as it exists
 
 
 if __name__ == "__main__":
