@@ -223,7 +223,7 @@ def test_what_the_peer_sent_just_before_the_latch_comes_before_what_it_sent_afte
         got = vehicle.receive(0.05)  # one call: the shared queue is empty now, the stranger's is read all the same
         assert [m.time_usec for m in got if m.get_type() == "HIL_ACTUATOR_CONTROLS"] == [1, 2, 3]
         assert sum(vehicle.rejected.values()) + sum(vehicle.received.values()) == handled + 4  # the stranger's too
-        assert not (vehicle.transport.early or vehicle.transport.others_early or vehicle.transport.peer_waiting())
+        assert not (vehicle.transport.peer_early or vehicle.transport.others_early or vehicle.transport.peer_waiting())
         assert vehicle.receive(0.05) == []  # and nothing is left to spin on: the wait waits again
     finally:
         stranger.close()

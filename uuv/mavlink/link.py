@@ -242,7 +242,7 @@ class _UdpTransport:
         return None if self._peer_sock is None else self._read(self._peer_sock)
 
     @property
-    def early(self) -> bool:
+    def peer_early(self) -> bool:
         """The peer's datagrams read off the shared queue at the latch are waiting (`_sort_early`)."""
         return bool(self._early_peer)
 
@@ -355,7 +355,7 @@ class _MavutilTransport:
     def readers(self) -> list:
         return [self]
 
-    isolated = early = others_early = False
+    isolated = peer_early = others_early = False
 
     @property
     def local_url(self) -> str:
@@ -508,7 +508,7 @@ class Link:
         otherwise go to the general path (about half of them with a fast controller)."""
         transport = self.transport
         # the peer's datagrams read at the latch need no wait; the others' are read on their path, budgeted
-        quiet = (self._wait(timeout) if timeout > 0 and not transport.early else False) and not transport.others_early
+        quiet = (self._wait(timeout) if timeout > 0 and not transport.peer_early else False) and not transport.others_early
         messages, general = [], False
         for _ in range(PEER_BUDGET):
             if (data := transport.read_peer()) is None:
