@@ -346,12 +346,16 @@ class RunLog:
             self._write_failed(e)
             self._raise_write_error()
 
-    def _close_batch(self) -> None:
+    def _queue_batch(self) -> None:
         """Idle mode: the open batch queued as one entry (a lockstep step's messages: the loop idles
-        between steps), then, past the bound, the oldest entries written by the caller."""
+        between steps)."""
         if self._batch:
             self._queue.append((self._write_batch, 0, self._batch_wall, self._batch))
             self._batch = []
+
+    def _close_batch(self) -> None:
+        """`_queue_batch`, then, past the bound, the oldest entries written by the caller."""
+        self._queue_batch()
         if self._backlog > self._max_queue:
             try:
                 self._wait_for_room()
@@ -663,9 +667,7 @@ class RunLog:
             self._report_failure()
             return
         self._stopped, self._queuing = True, False
-        if self._batch:
-            self._queue.append((self._write_batch, 0, self._batch_wall, self._batch))
-            self._batch = []
+        self._queue_batch()
         if self._thread is None:
             try:
                 while self._queue and self._write_error is None:
