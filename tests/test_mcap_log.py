@@ -298,7 +298,7 @@ def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flu
         writer.start(library="test")
         schema = writer.register_schema("s", "jsonschema", b"{}")
         channels = [writer.register_channel(f"/t{i}", "json", schema) for i in range(4)]
-        add, add_many = appender(writer) if how != "mcap" else (writer.add_message, None)
+        add, add_many, _ = appender(writer) if how != "mcap" else (writer.add_message, None, None)
         assert (add == writer.add_message) == (how == "mcap")  # mcap 1.6: the packed path is taken
         for batch in batches:
             if any(i in (150, 420) for i, *_ in batch):  # a channel registered inside an open chunk: in the chunk

@@ -1,12 +1,19 @@
-"""A message appended to an open mcap `Writer`'s chunk as one packed record, without mcap's per-message objects.
+"""Messages appended to an open mcap `Writer`'s chunk as packed records, the chunk held in a numpy buffer
+that compiled code writes into too, without mcap's per-message objects.
 
 Why: mcap 1.6's `Writer.add_message` builds a `Message` dataclass, then writes its record field by
 field through `RecordBuilder` (a struct.pack and a write per field, and a seek back to fill in the
 length): about a dozen Python calls a message. The lockstep processes log 5-7 messages a step, so
-that was the largest item of their idle-time log writing. Here the record's fixed part is one
-`struct.pack` and the chunk's bookkeeping is done in place: the same bytes, the same message index,
-statistics and chunk boundaries as `add_message` (`tests/test_mcap_log.py` compares the files byte
-for byte), at a fraction of the calls.
+that was the largest item of their idle-time log writing. Here a record's fixed part is one
+`struct.pack`, and a message leaves only a mark (channel, log time, offset) in a numpy array; the
+chunk's message indexes, its times and the file's statistics are made from the marks when the chunk
+closes: the same bytes, indexes, statistics and chunk boundaries as `add_message`
+(`tests/test_mcap_log.py` compares the files byte for byte), at a fraction of the calls.
+
+Why numpy (`OpenChunk`): with the fast kernel the log renders a step's messages in compiled calls
+(`compiled_log`) straight into the chunk's buffer and marks, no bytes object made on the way. The
+buffer stands in for the chunk builder's BytesIO, so mcap's own records (a channel registered
+mid-chunk) go into it in their place and its size is what mcap's Writer sees.
 
 Closing a chunk is split too (`_SplitChunk`): closing a 256-KB chunk at once (lz4 0.56 ms, its CRC
 0.1 ms, quiet) was the longest unit of a process's idle-time log writing, and a datagram that
@@ -19,136 +26,142 @@ close); a chunk of one block is compressed at its close, as mcap does.
 
 It reaches into the Writer's private state (mcap 1.6: its statistics, chunk builder, chunk size and
 the records and indexes a close writes); on a Writer without them (another mcap version, no
-chunking, another compression) `appender` returns the Writer's own `add_message` and leaves its
-close alone, so a version change costs speed, never correctness.
+chunking, another compression) `appender` returns the Writer's own `add_message`, leaves its close
+alone and gives no OpenChunk, so a version change costs speed, never correctness.
 """
 
 import struct
 import zlib
 from collections.abc import Callable
 from io import BytesIO
-from itertools import chain
 
 import lz4.frame
+import numpy as np
 from mcap.opcode import Opcode
-from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.records import Chunk, ChunkIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 # opcode, record length, then the Message record's fixed fields: channel id, sequence, log time, publish time
-_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
-_FIXED = _MESSAGE_HEAD.size - 9  # the record length counts what follows the opcode and the length
+MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+FIXED = MESSAGE_HEAD.size - 9  # the record length counts what follows the opcode and the length
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, the records' length
-
-
-class _PackedMessageIndex(MessageIndex):
-    """A chunk's message index of one channel written as two packs, where `MessageIndex.write` makes
-    two calls per message: closing a chunk of 1000 messages (256 KB) took 0.84-1.12 ms of a waiting
-    loop, 0.53-0.81 ms with these (side by side, loaded; lz4 and the CRC are most of the rest)."""
-
-    def write(self, stream) -> None:
-        records = self.records
-        stream.write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * len(records), self.channel_id, 16 * len(records)))
-        stream.write(struct.pack(f"<{2 * len(records)}Q", *chain.from_iterable(records)))
-
+FILL, MARKS = 0, 1  # OpenChunk.meta: the buffer's bytes, the messages marked
+LZ4_BLOCK = 64 * 1024  # lz4.frame's default block size (mcap compresses with its defaults)
+PIECE = 16 * 1024  # bytes fed to the compressor at a time: below a block, so every block is compressed whole
 
 Append = Callable[[int, int, bytes, int], None]  # (channel id, log time, data, publish time)
 AppendMany = Callable[[list, int], None]  # ([(channel id, log time, data), ...], publish time)
 
 
-def appender(writer: Writer) -> tuple[Append, AppendMany]:
+class OpenChunk:
+    """The open chunk's records: `data[:meta[FILL]]`, and a mark (channel id, log time, offset) per
+    message in `marks[:3 * meta[MARKS]]`. Compiled writers append to them and return False when full
+    (`grow` then makes room); BytesIO's interface (`write`, `seek`, `tell`, ...) is mcap's, for the
+    records its Writer puts in the chunk itself."""
+
+    def __init__(self, chunk_size: int):
+        self.data = np.empty(2 * chunk_size + 4 * LZ4_BLOCK, dtype=np.uint8)
+        self.marks = np.empty(3 * 4096, dtype=np.int64)
+        self.meta = np.zeros(2, dtype=np.int64)
+        self.view = memoryview(self.data)
+        self._at = None  # mcap's write position while it patches a record's length (`seek`)
+        self.written: Callable[[int], None] = lambda size: None  # `appender`'s: after a message, at that size
+
+    def grow(self, size: int, marks: int = 1) -> None:
+        """Room for `size` more bytes and `marks` more messages."""
+        fill, count = int(self.meta[FILL]), int(self.meta[MARKS])
+        if fill + size > self.data.size:
+            data = np.empty(2 * (fill + size), dtype=np.uint8)
+            data[:fill] = self.data[:fill]
+            self.data, self.view = data, memoryview(data)
+        if 3 * (count + marks) > self.marks.size:
+            self.marks = np.concatenate([self.marks[:3 * count], np.empty(3 * (count + marks) * 2, np.int64)])
+
+    def append(self, channel_id: int, log_time: int, data, publish_time: int) -> int:
+        """One message's record and mark; the buffer's new size."""
+        fill, count = int(self.meta[FILL]), int(self.meta[MARKS])
+        end = fill + MESSAGE_HEAD.size + len(data)
+        if end > self.data.size or 3 * count + 3 > self.marks.size:
+            self.grow(end - fill)
+        self.view[fill:fill + MESSAGE_HEAD.size] = MESSAGE_HEAD.pack(Opcode.MESSAGE, FIXED + len(data), channel_id, 0,
+                                                                     log_time, publish_time)
+        self.view[fill + MESSAGE_HEAD.size:end] = data
+        self.marks[3 * count:3 * count + 3] = channel_id, log_time, fill
+        self.meta[FILL], self.meta[MARKS] = end, count + 1
+        return end
+
+    def reset(self) -> None:
+        self.meta[:] = 0
+
+    # -- BytesIO's interface, for mcap's own records (RecordBuilder) ---------------------------------------
+    def write(self, data) -> int:
+        at = self.tell()
+        end = at + len(data)
+        if end > self.data.size:
+            self.grow(end - int(self.meta[FILL]), 0)
+        self.view[at:end] = data
+        if self._at is None:
+            self.meta[FILL] = end
+        else:
+            self._at = end
+        return len(data)
+
+    def tell(self) -> int:
+        return int(self.meta[FILL]) if self._at is None else self._at
+
+    def seek(self, at: int) -> None:
+        self._at = None if at == int(self.meta[FILL]) else at
+
+    def getvalue(self) -> bytes:
+        return bytes(self.view[:int(self.meta[FILL])])
+
+    def close(self) -> None:
+        """RecordBuilder.end's, after `getvalue`: the records are kept until the chunk closes (`_SplitChunk`)."""
+
+
+def appender(writer: Writer) -> tuple[Append, AppendMany, OpenChunk | None]:
     """`writer.add_message(channel_id, log_time, data, publish_time)` with sequence 0, as one packed
-    record; and the same for a list of messages with one publish time, in one call (the idle log's
-    batches: a lockstep step's 4-8 messages; the same bytes as one `add_message` each)."""
+    record; the same for a list of messages with one publish time (the idle log's batches: a lockstep
+    step's 4-8 messages); and the OpenChunk they append to, for compiled writers (None: mcap's own
+    path, whose `add_message` both calls are then)."""
     try:
-        statistics = writer._Writer__statistics
         chunk = writer._Writer__chunk_builder
         chunk_size = writer._Writer__chunk_size
-        finish_chunk = writer._Writer__finalize_chunk
-        counts, indices = statistics.channel_message_counts, chunk.message_indices
-        chunk.record_writer._buffer  # noqa: B018 -- the buffer appended to (checked here: private too)
+        chunk.record_writer._buffer  # noqa: B018 -- the buffer replaced (checked here: private too)
         split = _SplitChunk(writer)
     except AttributeError:  # another mcap, or a Writer without chunks (its chunk builder None)
+        split = None
+    if split is None or not split.installed:
         def add_many(records: list, publish_time: int) -> None:
             for channel_id, log_time, data in records:
                 writer.add_message(channel_id, log_time, data, publish_time)
-        return writer.add_message, add_many
-    if split.installed:
-        finish_chunk, feed = split.close, split.feed
-    else:
-        feed = None
-    pack = _MESSAGE_HEAD.pack
+        return writer.add_message, add_many, None
+    open_chunk = split.open_chunk
+    put = open_chunk.append
 
     def append(channel_id: int, log_time: int, data: bytes, publish_time: int) -> None:
-        if statistics.message_count == 0 or log_time < statistics.message_start_time:
-            statistics.message_start_time = log_time
-        if log_time > statistics.message_end_time:
-            statistics.message_end_time = log_time
-        counts[channel_id] += 1
-        statistics.message_count += 1
-        if chunk.num_messages == 0 or log_time < chunk.message_start_time:
-            chunk.message_start_time = log_time
-        if log_time > chunk.message_end_time:
-            chunk.message_end_time = log_time
-        buffer = chunk.record_writer._buffer  # a new one after every chunk
-        index = indices.get(channel_id)
-        if index is None:
-            index = indices[channel_id] = _PackedMessageIndex(channel_id=channel_id, records=[])
-        index.records.append((log_time, buffer.tell()))
-        chunk.num_messages += 1
-        buffer.write(pack(Opcode.MESSAGE, _FIXED + len(data), channel_id, 0, log_time, publish_time))
-        buffer.write(data)
-        if buffer.tell() > chunk_size:
-            finish_chunk()
-        elif feed is not None and buffer.tell() > LZ4_BLOCK and buffer.tell() - split.fed >= PIECE:
-            feed(buffer)  # a piece at a time: a call per message made a message 2.6 -> 4.7 us (side by side)
+        written(put(channel_id, log_time, data, publish_time))
 
     def append_many(records: list, publish_time: int) -> None:
-        """`append` of each record, its loop inlined: the file's and the chunk's bookkeeping kept in
-        locals, stored back before a chunk closes and at the end."""
-        count, start, end = statistics.message_count, statistics.message_start_time, statistics.message_end_time
-        buffer, n = chunk.record_writer._buffer, chunk.num_messages
-        chunk_start, chunk_end, at = chunk.message_start_time, chunk.message_end_time, buffer.tell()
         for channel_id, log_time, data in records:
-            if count == 0 or log_time < start:
-                start = log_time
-            if log_time > end:
-                end = log_time
-            counts[channel_id] += 1
-            count += 1
-            if n == 0 or log_time < chunk_start:
-                chunk_start = log_time
-            if log_time > chunk_end:
-                chunk_end = log_time
-            index = indices.get(channel_id)
-            if index is None:
-                index = indices[channel_id] = _PackedMessageIndex(channel_id=channel_id, records=[])
-            index.records.append((log_time, at))
-            n += 1
-            buffer.write(pack(Opcode.MESSAGE, _FIXED + len(data), channel_id, 0, log_time, publish_time))
-            buffer.write(data)
-            at += _MESSAGE_HEAD.size + len(data)
-            if at > chunk_size:
-                statistics.message_count, statistics.message_start_time, statistics.message_end_time = count, start, end
-                chunk.num_messages, chunk.message_start_time, chunk.message_end_time = n, chunk_start, chunk_end
-                finish_chunk()
-                buffer, n = chunk.record_writer._buffer, chunk.num_messages
-                chunk_start, chunk_end, at = chunk.message_start_time, chunk.message_end_time, buffer.tell()
-            elif feed is not None and at > LZ4_BLOCK and at - split.fed >= PIECE:
-                feed(buffer)
-        statistics.message_count, statistics.message_start_time, statistics.message_end_time = count, start, end
-        chunk.num_messages, chunk.message_start_time, chunk.message_end_time = n, chunk_start, chunk_end
+            written(put(channel_id, log_time, data, publish_time))
 
-    return append, append_many
+    def written(size: int) -> None:
+        """After a message of the open chunk: the chunk closed past its size, or the next piece fed."""
+        if size > chunk_size:
+            split.close()
+        elif size > LZ4_BLOCK and size - split.fed >= PIECE:
+            split.feed()  # a piece at a time: a call per message made a message 2.6 -> 4.7 us (side by side)
 
-
-LZ4_BLOCK = 64 * 1024  # lz4.frame's default block size (mcap compresses with its defaults)
-PIECE = 16 * 1024  # bytes fed to the compressor at a time: below a block, so every block is compressed whole
+    open_chunk.written = written
+    return append, append_many, open_chunk
 
 
 class _SplitChunk:
-    """The open chunk's lz4 frame and CRC, computed as it grows; installed as the Writer's chunk close
-    (mcap 1.6's `__finalize_chunk`, whose records it writes the same) where the Writer compresses with
-    lz4 and keeps the private state it needs, else `installed` is False and the Writer's close stays."""
+    """The open chunk (an OpenChunk in place of the chunk builder's BytesIO), its lz4 frame and CRC
+    computed as it grows; installed as the Writer's chunk close (mcap 1.6's `__finalize_chunk`, whose
+    records, indexes and statistics it writes the same) where the Writer compresses with lz4 and keeps
+    the private state it needs, else `installed` is False and the Writer's close stays."""
 
     def __init__(self, writer: Writer):
         self.writer = writer
@@ -160,25 +173,28 @@ class _SplitChunk:
         self.index_types, self.crcs = writer._Writer__index_types, writer._Writer__enable_crcs
         self.installed = self.chunk is not None and writer._Writer__compression == CompressionType.LZ4
         if self.installed:
+            self.open_chunk = OpenChunk(writer._Writer__chunk_size)
+            pending = self.chunk.record_writer._buffer.getvalue()  # what mcap put in the chunk already
+            self.chunk.record_writer._buffer = self.open_chunk
+            self.open_chunk.write(pending)
             writer._Writer__finalize_chunk = self.close
         self._reset()
 
     def _reset(self) -> None:
         self.fed, self.crc, self.compressor, self.parts = 0, 0, None, []
 
-    def feed(self, buffer: BytesIO) -> None:
+    def feed(self) -> None:
         """Compress and checksum what the chunk gained since the last call (only past one block)."""
-        end = buffer.tell()
+        end = int(self.open_chunk.meta[FILL])
         if self.compressor is None:
             self.compressor = lz4.frame.LZ4FrameCompressor()
             self.compressor.begin()  # without the size: the close writes the header (`_frame`)
-        with buffer.getbuffer() as view:
-            for at in range(self.fed, end, PIECE):
-                piece = view[at:min(at + PIECE, end)]
-                self.crc = zlib.crc32(piece, self.crc)
-                if out := self.compressor.compress(piece):
-                    self.parts.append(out)
-                piece.release()
+        view = self.open_chunk.view
+        for at in range(self.fed, end, PIECE):
+            piece = view[at:min(at + PIECE, end)]
+            self.crc = zlib.crc32(piece, self.crc)
+            if out := self.compressor.compress(piece):
+                self.parts.append(out)
         self.fed = end
 
     def _frame(self, data_size: int) -> bytes:
@@ -186,25 +202,40 @@ class _SplitChunk:
         self.parts.append(self.compressor.flush())
         return lz4.frame.LZ4FrameCompressor().begin(data_size) + b"".join(self.parts)
 
+    def _marked(self, marks: np.ndarray) -> list[int]:
+        """The file's statistics for the chunk's messages, as `add_message` keeps them one by one; the
+        chunk's channels in the order they were first seen (the order of mcap's counts and indexes)."""
+        statistics, times = self.statistics, marks[:, 1]
+        first, last = int(times.min()), int(times.max())
+        statistics.message_start_time = first if statistics.message_count == 0 else min(first, statistics.message_start_time)
+        statistics.message_end_time = max(last, statistics.message_end_time)
+        statistics.message_count += len(marks)
+        channels, seen, counts = np.unique(marks[:, 0], return_index=True, return_counts=True)
+        order = np.argsort(seen)
+        for channel_id, count in zip(channels[order].tolist(), counts[order].tolist()):
+            statistics.channel_message_counts[channel_id] += count
+        return channels[order].tolist()
+
     def close(self) -> None:
         """mcap's chunk close (its records, indexes and statistics), with the chunk's frame and CRC
         mostly computed already."""
-        chunk, records = self.chunk, self.records
-        if chunk.num_messages == 0:
+        open_chunk, records = self.open_chunk, self.records
+        count = int(open_chunk.meta[MARKS])
+        if count == 0:
             return
+        marks = open_chunk.marks[:3 * count].reshape(count, 3)
+        channels = self._marked(marks)
         self.statistics.chunk_count += 1
-        buffer = chunk.record_writer._buffer
-        size = buffer.tell()
+        size = int(open_chunk.meta[FILL])
         if size > LZ4_BLOCK:
-            self.feed(buffer)
+            self.feed()
             compressed, crc = self._frame(size), self.crc
         else:  # one block: lz4's one-shot frame of it is not the streamed one
-            data = buffer.getvalue()
+            data = open_chunk.view[:size]
             compressed, crc = lz4.frame.compress(data), zlib.crc32(data)
-        chunk.record_writer._buffer = BytesIO()  # what `chunk.end()` leaves, without its copy of the data
         self._reset()
-        record = Chunk(compression="lz4", data=compressed, message_start_time=chunk.message_start_time,
-                       message_end_time=chunk.message_end_time, uncompressed_crc=crc if self.crcs else 0,
+        record = Chunk(compression="lz4", data=compressed, message_start_time=int(marks[:, 1].min()),
+                       message_end_time=max(int(marks[:, 1].max()), 0), uncompressed_crc=crc if self.crcs else 0,
                        uncompressed_size=size)
         self.write_out()
         start = self.stream.tell()
@@ -216,10 +247,14 @@ class _SplitChunk:
         self.write_out()
         indexes_start = self.stream.tell()
         if self.index_types & IndexType.MESSAGE:
-            for channel_id, message_index in chunk.message_indices.items():
+            for channel_id in channels:
                 index.message_index_offsets[channel_id] = indexes_start + records.count
-                message_index.write(records)
+                pairs = marks[marks[:, 0] == channel_id][:, 1:]  # (log time, offset), in the chunk's order
+                records.write(_INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + 16 * len(pairs), channel_id, 16 * len(pairs)))
+                records.write(pairs.astype("<u8").tobytes())
         index.message_index_length = records.count
         self.write_out()
         self.writer._Writer__chunk_indices.append(index)
-        chunk.reset()
+        open_chunk.reset()
+        self.chunk.reset()  # its record writer's buffer: a new BytesIO, which the open chunk replaces again
+        self.chunk.record_writer._buffer = open_chunk

@@ -237,8 +237,9 @@ class RunLog:
             raise LogWriteError(f"cannot write the log {self.path}: {e.strerror or e}") from None
         # lz4, not mcap's default zstd: closing a chunk then costs well under a millisecond of the loop
         self._writer = _packed_indexes(Writer(self._file, chunk_size=chunk_size, compression=CompressionType.LZ4))
-        # add_message's bytes, one packed record (mcap_append.py), or a batch's records at once
-        self._append, self._append_many = appender(self._writer)
+        # add_message's bytes, one packed record (mcap_append.py), or a batch's records at once; the open
+        # chunk compiled writers append to (None on mcap's own path)
+        self._append, self._append_many, self._chunk = appender(self._writer)
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
