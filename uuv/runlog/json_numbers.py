@@ -5,8 +5,8 @@ stays out of reach"), where one numba call is to build a step's log messages.
 `write_double(buf, at, x)` and `write_int(buf, at, v)` write a float64 / int64 into the uint8 array
 `buf` from index `at` and return the index after it; `write_array(buf, at, values)` writes a float64
 array as orjson writes a list of floats. The caller guarantees room: MAX_DOUBLE (24) bytes a double,
-MAX_INT (20) an integer (less raises IndexError: numba checks no bounds). The digits are Ryu's (Adams, "Ryu: fast float-to-string conversion", PLDI
-2018): the shortest decimal that parses back to the same double, the nearest to it when several are
+MAX_INT (20) an integer; less raises IndexError (numba checks no bounds). The digits are Ryu's (Adams,
+"Ryu: fast float-to-string conversion", PLDI 2018): the shortest decimal that parses back to the same double, the nearest to it when several are
 that short (ties to an even last digit), from one 64x128-bit product per bound, no big integers and
 no float formatting. Its multipliers (the top 125 bits of 5^i, or of 2^k / 5^q rounded up) and
 shifts are computed here at import with Python's exact integers, one row per binary exponent.
@@ -19,9 +19,13 @@ Verified against `orjson.dumps` on millions of doubles (tests/test_json_numbers.
 patterns, float32 values, short decimals, powers of 2 and 10 and their neighbours, the notation's
 thresholds, subnormals, the extremes).
 
-Cost per number (`python -m uuv.runlog.json_numbers`, best of 5, 200,000 numbers, `write_array`
-called from Python against `orjson.dumps(list_of_floats)`, side by side in one run):
-COST_FIGURES
+Cost per number, `python -m uuv.runlog.json_numbers` (200,000 numbers, the best of 5 rounds, `write_array`
+called from Python beside `orjson.dumps(list_of_floats)` of the same numbers, in one run; two runs on 2
+shared cores at a load average of 1.7): random bit patterns 97.6-102.3 ns against orjson's 36.6-37.5 ns
+(2.67-2.73x), float32 values of a state 89.1-89.7 against 35.2-36.1 ns (2.47-2.55x). Ryu's digits take
+~52 ns of it (a throwaway loop timing `_shortest` alone): orjson 3.13's float writer is faster than Ryu.
+Cold compile of the three public functions 7.6-10.7 s (write_double 6.2 s of it with numba's first
+compile; `tests/background.py` warms it for the suite), loaded from the cache in ~1 s with numba's import.
 
 Compiled with numba (`uuv.mavlink.jit.load_numba`: the project's cache) when a public name is first
 looked up: importing this module does not import numba. Another compiled module imports the names
@@ -71,23 +75,31 @@ def _ryu_rows() -> tuple[np.ndarray, ...]:
 
 MUL_LOW, MUL_HIGH, SHIFT, Q, E10 = _ryu_rows()
 POW10 = np.array([10 ** k for k in range(20)], np.uint64)
-POW5 = np.array([5 ** k for k in range(28)], np.uint64)  # 5^27 < 2^64: q <= 21 is tested against them
-LOW32, U0, U1, U2, U4, U5, U10, U32, U64 = (np.uint64(v) for v in (2 ** 32 - 1, 0, 1, 2, 4, 5, 10, 32, 64))
+LOW32, U0, U1, U2, U4, U5, U10, U100, U32, U64 = (np.uint64(v) for v in (2 ** 32 - 1, 0, 1, 2, 4, 5, 10, 100, 32, 64))
+U1E4, U1E8 = np.uint64(10 ** 4), np.uint64(10 ** 8)
+DIGIT_PAIRS = np.frombuffer(b"".join(b"%02d" % i for i in range(100)), np.uint8)
 SIGN_BIT, EXPONENT_MASK, MANTISSA_MASK = np.uint64(1 << 63), np.uint64(2047), np.uint64(2 ** 52 - 1)
 HIDDEN_BIT, U52 = np.uint64(1 << 52), np.uint64(52)
 NULL = np.frombuffer(b"null", np.uint8)
 ZERO, DOT, MINUS, PLUS, E = (ord(c) for c in "0.-+e")
 COMMA, OPEN, CLOSE = ord(","), ord("["), ord("]")
 
-_PLAIN = {}  # name -> plain function, replaced by its numba dispatcher on first use of a public name
+_PLAIN = {}  # name -> (plain function, inline), replaced by its numba dispatcher on first use of a public name
 
 
-def _nopython(func):
-    _PLAIN[func.__name__] = func
+def _nopython(func=None, *, inline=True):
+    """Marks a function for numba, by default inlined into its compiled callers: a call that passes an
+    array costs ~13 ns (a throwaway loop writing 17 digits: 25.8 ns a call, 10.5 ns inlined). The public
+    ones are called, not inlined: each inlined copy adds to its caller's cold compile (a caller with ten
+    inlined `write_double`s took 46 s)."""
+    if func is None:
+        return lambda func: _nopython(func, inline=inline)
+    _PLAIN[func.__name__] = func, "always" if inline else "never"
     return func
 
 
 def __getattr__(name):
+    """A public name compiles the module (numba imported here, not at the module's import)."""
     if name in PUBLIC:
         _compile()
         return globals()[name]
@@ -102,8 +114,8 @@ def _compile() -> None:
         return
     numba = jit.load_numba()
     namespace["_bits"] = numba.extending.intrinsic(_bits_of_double)
-    for name, func in _PLAIN.items():
-        namespace[name] = numba.njit(cache=True, nogil=True)(func)
+    for name, (func, inline) in _PLAIN.items():
+        namespace[name] = numba.njit(cache=True, nogil=True, inline=inline)(func)
         if name[1:] in PUBLIC:
             namespace[name[1:]] = namespace[name]
 
@@ -139,7 +151,7 @@ def _shifted_product(m, low, high, shift):
     return (sum_high << (U64 - shift)) | (sum_low >> shift)
 
 
-@_nopython
+@_nopython(inline=False)
 def _fives(value):
     """How many times 5 divides `value` (> 0)."""
     count = 0
@@ -149,7 +161,7 @@ def _fives(value):
     return count
 
 
-@_nopython
+@_nopython(inline=False)  # scalars only: a call costs little, and its callers compile fast
 def _shortest(mantissa, biased):
     """(digits, e10): the shortest decimal digits * 10^e10 that reads back as the finite positive double
     with these fields, the nearest when several are that short (Ryu's d2d)."""
@@ -166,7 +178,7 @@ def _shortest(mantissa, biased):
     vm = _shifted_product(mv - U1 - mm_shift, low, high, shift)
     vm_zeros = vr_zeros = False  # whether vm / vr dropped only zeros (the product was exact)
     e2 = max(biased, 1) - EXPONENT_BIAS - MANTISSA_BITS - 2
-    if e2 >= 0:
+    if e2 >= 0:  # vr = floor(mv * 2^e2 / 10^q): exact when 5^q divides mv (never past q = 21, Ryu's bound)
         if q <= 21:
             if mv % U5 == U0:
                 vr_zeros = _fives(mv) >= q
@@ -180,7 +192,7 @@ def _shortest(mantissa, biased):
             vm_zeros = mm_shift == U1
         else:
             vp -= U1
-    elif q < 63:
+    elif q < 63:  # vr = floor(mv * 5^i / 2^q): exact when 2^q divides mv
         vr_zeros = (mv & ((U1 << np.uint64(q)) - U1)) == U0
     removed, last = 0, U0
     if vm_zeros or vr_zeros:
@@ -210,23 +222,51 @@ def _shortest(mantissa, biased):
 
 @_nopython
 def _length(value):
-    """The number of decimal digits of `value` (1 for 0)."""
-    n = 1
-    while n < 20 and value >= POW10[n]:
-        n += 1
+    """The number of decimal digits of `value` (1 for 0), counted down: most logged numbers have 15-17."""
+    n = 20
+    while n > 1 and value < POW10[n - 1]:
+        n -= 1
     return n
 
 
 @_nopython
-def _write_digits(buf, at, value, n):
-    """The last `n` decimal digits of `value`, leading zeros kept; the index after them."""
-    for i in range(at + n - 1, at - 1, -1):
-        buf[i] = ZERO + np.uint8(value % U10)
-        value //= U10
-    return at + n
+def _write_pair(buf, at, pair):
+    """The two digits of `pair` (< 100) at buf[at], buf[at + 1]."""
+    buf[at], buf[at + 1] = DIGIT_PAIRS[U2 * pair], DIGIT_PAIRS[U2 * pair + U1]
 
 
 @_nopython
+def _write_digits(buf, at, value, n):
+    """The last `n` decimal digits of `value`, leading zeros kept; the index after them. Eight digits at a
+    time from their own remainder, two by two, so that the divisions do not wait on each other."""
+    end = at + n
+    while n > 8:
+        eight = value % U1E8
+        value //= U1E8
+        n -= 8
+        high, low = eight // U1E4, eight % U1E4
+        _write_pair(buf, at + n, high // U100)
+        _write_pair(buf, at + n + 2, high % U100)
+        _write_pair(buf, at + n + 4, low // U100)
+        _write_pair(buf, at + n + 6, low % U100)
+    while n >= 2:
+        n -= 2
+        _write_pair(buf, at + n, value % U100)
+        value //= U100
+    if n:
+        buf[at] = ZERO + np.uint8(value % U10)
+    return end
+
+
+@_nopython
+def _point_after(buf, at, k):
+    """buf[at + 1:at + k + 1] moved to buf[at:at + k], and the decimal point at at + k."""
+    for i in range(at, at + k):
+        buf[i] = buf[i + 1]
+    buf[at + k] = DOT
+
+
+@_nopython(inline=False)  # one copy, called by `write_array` and by other modules' compiled code
 def _write_double(buf, at, x):
     """orjson's bytes of the float64 `x` into `buf` from `at`; the index after them."""
     if at < 0 or buf.size - at < MAX_DOUBLE:
@@ -245,35 +285,42 @@ def _write_double(buf, at, x):
     digits, e10 = _shortest(mantissa, biased)
     n = _length(digits)
     exponent = e10 + n - 1  # the scientific one: x = d.ddd * 10^exponent
-    if 0 <= exponent < 16:
-        if n <= exponent + 1:  # an integer: its digits, its zeros, ".0"
-            at = _write_digits(buf, at, digits, n)
-            for i in range(exponent + 1 - n):
-                buf[at + i] = ZERO
-            at += exponent + 1 - n
-            buf[at], buf[at + 1] = DOT, ZERO
-            return at + 2
-        split = POW10[n - exponent - 1]
-        at = _write_digits(buf, at, digits // split, exponent + 1)
-        buf[at] = DOT
-        return _write_digits(buf, at + 1, digits % split, n - exponent - 1)
-    if -5 <= exponent < 0:
-        buf[at], buf[at + 1] = ZERO, DOT
-        for i in range(-exponent - 1):
-            buf[at + 2 + i] = ZERO
-        return _write_digits(buf, at + 1 - exponent, digits, n)
-    split = POW10[n - 1]
-    at = _write_digits(buf, at, digits // split, 1)
-    if n > 1:
-        buf[at] = DOT
-        at = _write_digits(buf, at + 1, digits % split, n - 1)
-    buf[at] = E
-    buf[at + 1] = PLUS if exponent > 0 else MINUS
-    magnitude = np.uint64(abs(exponent))
-    return _write_digits(buf, at + 2, magnitude, _length(magnitude))
+    fixed, whole = -5 <= exponent < 16, n <= exponent + 1
+    if fixed and exponent < 0:  # 0.000ddd
+        for i in range(-exponent + 1):
+            buf[at + i] = ZERO
+        buf[at + 1] = DOT
+        start = at + 1 - exponent
+    else:  # the digits from at + 1 where a point goes in after the first one(s), else from at
+        start = at if (whole if fixed else n == 1) else at + 1
+    end = _write_digits(buf, start, digits, n)  # one call site: each is a copy (inlined)
+    if fixed and exponent >= 0:
+        if not whole:  # ddd.ddd
+            _point_after(buf, at, exponent + 1)
+            return end
+        for i in range(exponent + 1 - n):  # ddd000.0
+            buf[end + i] = ZERO
+        end += exponent + 1 - n
+        buf[end], buf[end + 1] = DOT, ZERO
+        return end + 2
+    if fixed:
+        return end
+    if n > 1:  # d.ddde+XX, else de+XX
+        _point_after(buf, at, 1)
+    buf[end], buf[end + 1] = E, PLUS if exponent > 0 else MINUS
+    end += 2
+    magnitude = abs(exponent)  # 1-324
+    if magnitude >= 100:
+        buf[end] = ZERO + magnitude // 100
+        end += 1
+    if magnitude >= 10:
+        buf[end] = ZERO + magnitude // 10 % 10
+        end += 1
+    buf[end] = ZERO + magnitude % 10
+    return end + 1
 
 
-@_nopython
+@_nopython(inline=False)
 def _write_int(buf, at, v):
     """orjson's bytes of the int64 `v` into `buf` from `at`; the index after them."""
     if at < 0 or buf.size - at < MAX_INT:
@@ -288,7 +335,7 @@ def _write_int(buf, at, v):
     return _write_digits(buf, at, magnitude, _length(magnitude))
 
 
-@_nopython
+@_nopython(inline=False)
 def _write_array(buf, at, values):
     """orjson's bytes of `list(values)` (float64) into `buf` from `at`, no spaces; the index after them.
     Room: 2 + (MAX_DOUBLE + 1) * len(values) bytes."""
@@ -300,7 +347,7 @@ def _write_array(buf, at, values):
         if i:
             buf[at] = COMMA
             at += 1
-        at = _write_double(buf, at, values[i])
+        at = _write_double(buf, at, values[i])  # called: inlined, this compiled in 12.7 s instead of 0.8
     buf[at] = CLOSE
     return at + 1
 
