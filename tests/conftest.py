@@ -11,7 +11,8 @@ from fmu_src.build import cached_fmu
 BACKGROUND = pytest.StashKey[subprocess.Popen]()
 COLD_RUN = pytest.StashKey[Path]()
 # the test files that compile numba's kernels from a cold cache first
-WARM_NUMBA_FOR = {"test_batch.py", "test_bench_speed.py", "test_bridge_compiled_answer.py", "test_fast_kernel.py"}
+WARM_NUMBA_FOR = {"test_batch.py", "test_bench_speed.py", "test_bridge_compiled_answer.py", "test_fast_kernel.py",
+                  "test_json_numbers.py"}
 
 
 @pytest.fixture(scope="session")
