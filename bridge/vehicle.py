@@ -44,6 +44,7 @@ from uuv.mavlink.handover import LISTENING
 from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Samples, spread
+from uuv.runlog.json_template import EXTRA, EXTRA_INT, F64, Template
 from uuv.runlog.topics import POSE_PERIOD_NS
 from uuv.scenario import Scenario
 
@@ -69,6 +70,32 @@ def plant_wrench_message(sim_ns: int, time: float, requested: np.ndarray, output
     """`/plant/wrench` of the step from `time`: the wrench asked for, and as applied (`outputs`: a copy
     of the FMU's outputs after that step)."""
     return {"time": time, "requested": requested, "applied": outputs[OUT_TAU_APPLIED].tolist()}
+
+
+def plant_state_template() -> Template:
+    """`plant_state_message`'s JSON, key for key: main = the outputs' copy, extra = (time, current (3),
+    error_code). The log renders it in one compiled call (`RunLog.publish_rendered`, checked once)."""
+    template = Template()
+    template.begin(b"{")
+    template.field("time", EXTRA, 0)
+    for key, part in (("pos", OUT_POS), ("quat", OUT_QUAT), ("nu", OUT_NU), ("nu_dot", OUT_NU_DOT),
+                      ("euler", OUT_EULER)):
+        template.sliced(key, F64, part)
+    template.field("current", EXTRA, 1, 3)
+    template.field("error_code", EXTRA_INT, 4)
+    template.end(b"}")
+    return template
+
+
+def plant_wrench_template() -> Template:
+    """`plant_wrench_message`'s JSON: main = the outputs' copy after the step, extra = (time, requested (6))."""
+    template = Template()
+    template.begin(b"{")
+    template.field("time", EXTRA, 0)
+    template.field("requested", EXTRA, 1, 6)
+    template.sliced("applied", F64, OUT_TAU_APPLIED)
+    template.end(b"}")
+    return template
 
 
 @dataclass(frozen=True)
@@ -136,6 +163,7 @@ class SimVehicle(LinkedProcess):
         self._attached_wall = None
         self._loop_start = None
         self._wrench_log = None
+        self._renderers = None  # `_log_renderers`
         self._inbox = collections.deque()
         self._target = None  # the last POSITION_TARGET_LOCAL_NED: (time_boot_ms, position)
         self._path: list = []
@@ -284,8 +312,13 @@ class SimVehicle(LinkedProcess):
         outputs = out.copy()  # one copy of the outputs now, the messages built from it while waiting
         if self._wrench_log is not None:  # the last step's, logged after the new state is out
             self._publish_wrench(outputs)
-        self.log.publish_built("/plant/state", sim_ns, plant_state_message, self.k * self.dt, outputs, self.current,
-                               self.plant.error_code)
+        t, current, error_code = self.k * self.dt, self.current, self.plant.error_code
+        if (renderers := self._log_renderers()) is not None:
+            self.log.publish_rendered("/plant/state", sim_ns, renderers[0], outputs,
+                                      np.array((t, *current, error_code), dtype=float), plant_state_message,
+                                      t, outputs, current, error_code)
+        else:
+            self.log.publish_built("/plant/state", sim_ns, plant_state_message, t, outputs, current, error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
             self.log.vehicle_pose(sim_ns, out[OUT_POS], out[OUT_QUAT])
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
@@ -298,8 +331,25 @@ class SimVehicle(LinkedProcess):
         """The last step's /plant/wrench (`outputs`: a copy of the FMU's outputs after it)."""
         k, requested = self._wrench_log
         self._wrench_log = None
-        self.log.publish_built("/plant/wrench", wire.usec(k * self.dt) * 1000, plant_wrench_message, k * self.dt,
-                               requested, outputs)
+        sim_ns, t = wire.usec(k * self.dt) * 1000, k * self.dt
+        if (renderers := self._log_renderers()) is not None:
+            self.log.publish_rendered("/plant/wrench", sim_ns, renderers[1], outputs,
+                                      np.array((t, *requested), dtype=float), plant_wrench_message, t, requested,
+                                      outputs)
+        else:
+            self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
+
+    def _compiled_log(self) -> bool:
+        return self.scenario.controller.kernel == "fast"
+
+    def _log_renderers(self):
+        """The compiled (/plant/state, /plant/wrench) when the log is compiled (made at the first call), else None."""
+        if not self.log.compiled:
+            return None
+        if self._renderers is None:
+            from uuv.runlog.compiled_log import Renderer
+            self._renderers = (Renderer(plant_state_template()), Renderer(plant_wrench_template()))
+        return self._renderers
 
     def _command_lockstep(self, sent: float):
         """The wrench commanded for this step, DISARMED, or None after the failsafe. While waiting the

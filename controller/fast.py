@@ -107,6 +107,14 @@ class RowState:
         except KeyError:
             raise AttributeError(name) from None
 
+    @property
+    def row(self) -> np.ndarray:
+        return self._row
+
+    @property
+    def layout(self) -> dict:
+        return self._layout
+
     def fields(self, names: tuple) -> tuple:
         """The values of `names` (two or more) at once: one `operator.itemgetter` over the row, where an
         attribute each goes through `__getattr__` (~0.9 us each: /controller/state's 17 were ~15 us)."""

@@ -23,13 +23,16 @@ from uuv.mavlink.handover import CONNECTED
 from uuv.mavlink.lifetime import LinkedProcess
 from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Intervals, Samples, spread
+from uuv.runlog.json_template import F64, ROT, Template
 from uuv.runlog.topics import POSE_PERIOD_NS
 from uuv.scenario import Scenario
 
 from .closed_loop import run_summary
+from .fast import RowState
 from .node import Controller, ControllerInputError
 
 SCENE_POINTS = 400  # reference path samples drawn in /scene
+NO_EXTRA = np.empty(0)  # `/controller/state`'s template reads the row only
 
 
 STATE_FIELDS = ("time", "sigma", "sigma_dot", "sigma_ddot", "pos_desired", "quat_desired", "nu_desired", "nu_r",
@@ -48,6 +51,30 @@ def state_message(sim_ns: int, s) -> dict:
             "quat_d": quat_d, "pos_dot_d": Rquat_times(quat_d.tolist(), nu_d[:3].tolist()), "omega_d": nu_d[3:], "nu_r": nu_r,
             "pos_err": pos_err, "quat_err": quat_err, "s": s_, "a_hat": a_hat, "P_norm": P_norm, "lambda": forgetting,
             "e1": e1, "margin": margin, "tau": tau}
+
+
+def state_template(layout: dict) -> Template:
+    """`state_message`'s JSON over the fast kernel's row (`fast.row_layout`), key for key: the log renders
+    it in one compiled call (`RunLog.publish_rendered`, which checks it against `state_message` once)."""
+    template = Template()
+    template.begin(b"{")
+    for key, name in (("time", "time"), ("sigma", "sigma"), ("sigma_dot", "sigma_dot"), ("sigma_ddot", "sigma_ddot"),
+                      ("pos_d", "pos_desired"), ("quat_d", "quat_desired")):
+        template.sliced(key, F64, layout[name])
+    quat_d, nu_d = layout["quat_desired"], layout["nu_desired"]
+    assert nu_d.start == quat_d.stop, "ROT reads v = nu_d[:3] right after q = quat_d"
+    template.key("pos_dot_d")
+    template.begin(b"[")
+    for i in range(3):
+        template.value(ROT, quat_d.start, i)
+    template.end(b"]")
+    template.sliced("omega_d", F64, slice(nu_d.start + 3, nu_d.stop))
+    for key, name in (("nu_r", "nu_r"), ("pos_err", "pos_error"), ("quat_err", "quat_error"), ("s", "s"),
+                      ("a_hat", "a_hat"), ("P_norm", "P_norm"), ("lambda", "forgetting"), ("e1", "e1"),
+                      ("margin", "margin"), ("tau", "tau_requested")):
+        template.sliced(key, F64, layout[name])
+    template.end(b"}")
+    return template
 
 
 _POSITION_TARGET = mavlink.MAVLink_position_target_local_ned_message
@@ -104,6 +131,7 @@ class ControllerProcess(LinkedProcess):
         self._wall_start = None
         self._next_report_usec = 0
         self._next_pose_ns = 0
+        self._renderer = None  # `_state_renderer`
         self.commanding = False  # true once the vehicle may be commanded: from then on, neutral on exit
         self.last_command_wall = None
         self.compute_s = Samples()
@@ -338,13 +366,27 @@ class ControllerProcess(LinkedProcess):
         figures. `s`: the step's ControllerState, or the fast kernel's row read by name; either is new
         each step, so the log can keep it unchanged until it writes."""
         sim_ns = self.sim_ns()
-        self.log.publish_built("/controller/state", sim_ns, state_message, s)
+        if self.log.compiled and type(s) is RowState:
+            self.log.publish_rendered("/controller/state", sim_ns, self._state_renderer(s), s.row, NO_EXTRA,
+                                      state_message, s)
+        else:
+            self.log.publish_built("/controller/state", sim_ns, state_message, s)
         if self.controller.navigation is not None:  # raw against filtered (README "Real water")
             self.log.publish_built("/controller/navigation", sim_ns, navigation_message, s)
         if sim_ns >= self._next_pose_ns:  # as the bridge's /vehicle/pose: 25 Hz is plenty for the 3D view
             self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         self.tracking.add(*s.fields(TRACKING_FIELDS))
+
+    def _compiled_log(self) -> bool:
+        return self.controller.kernel == "fast"
+
+    def _state_renderer(self, s):
+        """The compiled `/controller/state` of rows laid out as `s`'s (made at the first)."""
+        if self._renderer is None:
+            from uuv.runlog.compiled_log import Renderer
+            self._renderer = Renderer(state_template(s.layout))
+        return self._renderer
 
     def _heartbeat_message(self, active: bool):
         return wire.heartbeat(vehicle=False, active=active)

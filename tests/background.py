@@ -2,8 +2,8 @@
 one job after the other in one child, on the core the suite leaves mostly idle (load average ~1.1 on
 2 cores while it runs):
 
-- `warm-numba`: the fast kernel, the batched kernel, both processes' compiled answers and the compiled
-  JSON numbers, compiled into the suite's numba cache (UUV_COSIM_CACHE) by short flights and calls. From
+- `warm-numba`: the fast kernel, the batched kernel, both processes' compiled answers and the log's
+  compiled calls, compiled into the suite's numba cache (UUV_COSIM_CACHE) by short flights and calls. From
   a cold cache the batched kernel alone took 28 s of test_batch's set-up (31 s, against 3 s warm), one
   of the first tests.
 - `cold-fast-run OUT`: the first fast-kernel `uuv run`, from an empty numba cache of its own, that
@@ -64,18 +64,7 @@ def warm_numba() -> None:
         simulate(scenarios[0], plant)
     fast_answer.compiled()
     compiled_answer.compiled(True), compiled_answer.compiled(False)
-    json_numbers_compiled()
-
-
-def json_numbers_compiled() -> None:
-    """The compiled JSON numbers' public functions, as test_json_numbers calls them (~8 s cold)."""
-    import numpy as np
-
-    from uuv.runlog import json_numbers
-
-    buf = np.empty(64, np.uint8)
-    json_numbers.write_double(buf, 0, 1.5), json_numbers.write_int(buf, 0, 7)
-    json_numbers.write_array(buf, 0, np.ones(1))
+    from uuv.runlog import compiled_log  # noqa: F401 -- compiled at import: the logs' per-step calls, their numbers
 
 
 def cross_build() -> None:

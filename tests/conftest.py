@@ -12,7 +12,7 @@ BACKGROUND = pytest.StashKey[subprocess.Popen]()
 COLD_RUN = pytest.StashKey[Path]()
 # the test files that compile numba's kernels from a cold cache first
 WARM_NUMBA_FOR = {"test_batch.py", "test_bench_speed.py", "test_bridge_compiled_answer.py", "test_fast_kernel.py",
-                  "test_json_numbers.py"}
+                  "test_json_numbers.py", "test_compiled_log.py"}
 
 
 @pytest.fixture(scope="session")

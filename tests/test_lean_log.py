@@ -30,7 +30,7 @@ class _Ends:
 
     def __init__(self, process, path: Path, lean: bool):
         process.log = RunLog(path, process.name, background="idle" if lean else False, link={},
-                             chunk_size=16 * 1024)
+                             chunk_size=16 * 1024, compiled=lean and process._compiled_log())
         if not lean:
             process.log._lean_copies = None  # every copy on the general path
         process.link = process._open_link()
@@ -114,7 +114,7 @@ def _fly(tmp_path: Path, scenario, lean: bool, commands: list | None = None, sta
                 pass
     _Ends.close(controller)
     _Ends.close(vehicle)
-    return recorded_states, recorded_commands
+    return recorded_states, recorded_commands, (controller, vehicle)
 
 
 def _messages(path: Path) -> dict:
@@ -137,9 +137,9 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
     if kernel == "fast":
         pytest.importorskip("numba")
     scenario = load_scenario(name).updated({"controller.kernel": kernel, "run.duration": 60.0})
-    states, commands = _fly(tmp_path, scenario, lean=True)
+    states, commands, (controller, vehicle) = _fly(tmp_path, scenario, lean=True)
     replayed = _fly(tmp_path, scenario, lean=False, commands=commands, states=states)
-    assert replayed == (states, commands)  # the same inputs: the processes are deterministic
+    assert replayed[:2] == (states, commands)  # the same inputs: the processes are deterministic
     for process in ("controller", "bridge"):
         lean, general = _messages(tmp_path / f"lean-{process}.mcap"), _messages(tmp_path / f"general-{process}.mcap")
         assert lean.keys() == general.keys()
@@ -150,6 +150,11 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
     assert {"/mavlink/in/ODOMETRY", "/mavlink/out/HIL_ACTUATOR_CONTROLS", "/mavlink/in/HIL_ACTUATOR_CONTROLS",
             "/mavlink/out/ODOMETRY", "/controller/state", "/plant/state", "/plant/wrench",
             "/mavlink/out/POSITION_TARGET_LOCAL_NED", "/reference/pose"} <= topics
+    if kernel == "fast":  # the lean logs' JSON was rendered compiled, and no renderer was found different
+        copies = [process.log._lean_copies._renderers for process in (controller, vehicle)]
+        assert None not in copies, "a compiled copy of the lockstep pair was dropped"
+        renderers = [*copies[0].values(), *copies[1].values(), controller._renderer, *vehicle._renderers]
+        assert all(renderer.on and renderer.checked for renderer in renderers)
     if name == "current_spiral_extended":
         assert "/controller/navigation" in topics
     if name == "bluerov2_heavy":

@@ -215,6 +215,11 @@ class LinkedProcess:
             self._summary_error = f"cannot write the summary {self.summary_path}: {e.strerror or e}"
             self._summary_reason = e.strerror or str(e)
 
+    def _compiled_log(self) -> bool:
+        """Whether the log renders the per-step JSON in compiled calls (`RunLog`'s `compiled`): where the
+        process compiles its own path with numba anyway (the fast kernel)."""
+        return False
+
     def _opened(self) -> None:
         """Just after the link opened, before the announcement: warn when it is reachable unsigned."""
         if exposure := exposure_warning(self.link, self.signing):
@@ -264,7 +269,7 @@ class LinkedProcess:
         install_signal_handlers()
         self._summary_error = self._summary_reason = None
         try:
-            self.log = RunLog(self.log_path, self.name, background="idle", link={
+            self.log = RunLog(self.log_path, self.name, background="idle", compiled=self._compiled_log(), link={
                 "url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         except LogWriteError as e:  # the file cannot even be made
             self._say_write_failure(str(e), {

@@ -21,6 +21,7 @@ import orjson
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from .json_template import frame_template
 from .mavlink_schema import fields_of
 
 ODOMETRY, CONTROLS = mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message
@@ -29,7 +30,7 @@ _ODOMETRY_TAIL = struct.Struct("<21f21fBBBBb")  # covariances; frame_id, child_f
 _ODOMETRY_IDS = slice(_ODOMETRY_HEAD.size + 168, _ODOMETRY_HEAD.size + 170)  # frame_id, child_frame_id
 _CONTROLS = struct.Struct("<QQ16fB")  # time_usec, flags, controls[16], mode
 _TAILS_KEPT = 16  # distinct ODOMETRY tails kept encoded (lockstep has one)
-_LAYOUTS = {cls.id: (cls, cls.unpacker.size, bytes((cls.crc_extra,))) for cls in (ODOMETRY, CONTROLS)}
+_LAYOUTS = {cls.id: (cls, cls.unpacker.size, bytes((cls.crc_extra,))) for cls in (ODOMETRY, CONTROLS)}  # by msgid
 
 
 def _encoded(cls, frame: bytes, values) -> bytes:
@@ -39,29 +40,62 @@ def _encoded(cls, frame: bytes, values) -> bytes:
 
 class LeanCopies:
     """`copy(frame)`: (class, JSON bytes) of a whole, valid MAVLink 2 ODOMETRY or HIL_ACTUATOR_CONTROLS
-    frame, else None (any other frame, a bad length or CRC, a template found wrong: the general path's)."""
+    frame, else None (any other frame, a bad length or CRC, a template found wrong: the general path's).
+    `compiled`: each copy rendered in one compiled call (`compiled_log`, a `json_template.frame_template`
+    of the class), the first of each class compared with the copy made here, which is compared with the
+    general path's: a renderer found different is dropped, and the copies are made here again."""
 
-    def __init__(self):
+    def __init__(self, compiled: bool = False):
         self._tails: dict[bytes, bytes] = {}  # an ODOMETRY tail (the payload from the covariances on) encoded
         self._checked = False  # the controls' copy compared with the general path's once
         self.on = True
+        self._renderers = None
+        if compiled:
+            from .compiled_log import Renderer
+            self._renderers = {cls: Renderer(frame_template(cls)) for cls in (ODOMETRY, CONTROLS)}
 
-    def copy(self, frame: bytes):
+    def _class(self, frame: bytes):
+        """The class of a whole, valid lockstep frame (its length and CRC as `lean.unpacked` checks them), else None."""
         if not self.on or len(frame) < 12 or frame[0] != 0xFD or frame[9]:
             return None
         layout = _LAYOUTS.get(frame[7] | frame[8] << 8)
         if layout is None:
             return None
         cls, size, extra = layout
-        length = frame[1]  # whole, its CRC right (as `lean.unpacked` checks), else the general path's
+        length = frame[1]
         if length != len(frame) - (25 if frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else 12) or length > size:
             return None
         end = 10 + length
         if frame[end] | frame[end + 1] << 8 != mcrf4xx(extra, mcrf4xx(frame[1:end], 0xFFFF)):
             return None
-        payload = frame[10:end] if length == size else frame[10:end] + bytes(size - length)
+        return cls
+
+    def renderer(self, frame: bytes):
+        """(class, its compiled renderer) for a frame whose header names a lockstep message once that
+        renderer is checked, else None: the log's compiled record writing then checks the frame and
+        renders its copy itself (`compiled_log.frame_records`)."""
+        if self._renderers is None or len(frame) < 10 or (layout := _LAYOUTS.get(frame[7] | frame[8] << 8)) is None:
+            return None
+        renderer = self._renderers[layout[0]]
+        return (layout[0], renderer) if renderer.checked else None
+
+    def copy(self, frame: bytes):
+        cls = self._class(frame)
+        if cls is None:
+            return None
+        if self._renderers is not None:
+            renderer = self._renderers[cls]
+            if renderer.checked:
+                return cls, renderer(frame=frame)
+        size, length = cls.unpacker.size, frame[1]
+        payload = frame[10:10 + length] if length == size else frame[10:10 + length] + bytes(size - length)
         header = {"seq": frame[4], "sysid": frame[5], "compid": frame[6]}
-        return (self._odometry if cls is ODOMETRY else self._controls)(frame, payload, header)
+        copy = (self._odometry if cls is ODOMETRY else self._controls)(frame, payload, header)
+        if self._renderers is not None:  # the class's first frame: the renderer's copy compared
+            renderer.checked = self.on and renderer(frame=frame) == copy[1]
+            if not renderer.checked:
+                self._renderers = None
+        return copy
 
     def _odometry(self, frame: bytes, payload: bytes, header: dict):
         """ODOMETRY: the varying fields encoded by orjson, the rest (from the covariances on) as kept."""

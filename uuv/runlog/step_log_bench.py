@@ -28,7 +28,8 @@ def attach(owner, path: Path, process: str, peer: tuple):
     """`owner` (a SimVehicle or ControllerProcess, not started) with an idle-mode log at `path`, its link
     open and `peer` latched, its heartbeats off: what its loop has once attached."""
     from uuv.runlog.writer import RunLog
-    owner.log = RunLog(path, process, background="idle", link={})
+    compiled = getattr(owner, "_compiled_log", lambda: False)()  # as its `run` opens it (a checkout without it: off)
+    owner.log = RunLog(path, process, background="idle", link={}, **({"compiled": True} if compiled else {}))
     owner.link = owner._open_link()
     owner.peer, owner._next_heartbeat = peer, float("inf")
     return owner

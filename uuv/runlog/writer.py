@@ -65,7 +65,7 @@ from . import foxglove
 from . import live as live_view
 from .lean_copy import LeanCopies
 from .mavlink_schema import fields_of, message_fields, message_schema
-from .mcap_append import appender
+from .mcap_append import FILL, MESSAGE_HEAD, appender
 from .topics import CONTRACT_VERSION, TOPICS
 
 RAW_TOPIC = "/mavlink/raw"
@@ -203,7 +203,7 @@ class RunLog:
                  mavlink_version: int = 2, link: Mapping[str, str] | None = None,
                  mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
                  flush_interval: float = 0.25, max_queue: int | None = None, background: bool | str = True,
-                 live=None):
+                 live=None, compiled: bool = False):
         if background not in (True, False, "idle"):
             raise ValueError(f"background must be True, False or 'idle', not {background!r}")
         if mavlink_topics:  # resolved first: a misspelt name fails before a file is made
@@ -215,7 +215,9 @@ class RunLog:
         self._dialect, self._decoder = f"pymavlink.dialects.v{mavlink_version}0.{dialect}", None
         self._lean = None  # uuv.mavlink.lean once a frame is logged (ardupilotmega v2), else False
         # the lockstep pair's copies from their fixed layout (`lean_copy.py`), ardupilotmega v2 only
-        self._lean_copies = LeanCopies() if self._dialect == "pymavlink.dialects.v20.ardupilotmega" else None
+        self._lean_copies = (LeanCopies(compiled) if self._dialect == "pymavlink.dialects.v20.ardupilotmega"
+                             else None)
+        self.compiled = compiled  # the per-step JSON rendered in compiled calls (`publish_rendered`, LeanCopies)
         self.flush_interval = flush_interval
         self._max_queue = max_queue or (IDLE_MAX_QUEUE if background == "idle" else MAX_QUEUE)
         self._queue: collections.deque = collections.deque()
@@ -240,6 +242,10 @@ class RunLog:
         # add_message's bytes, one packed record (mcap_append.py), or a batch's records at once; the open
         # chunk compiled writers append to (None on mcap's own path)
         self._append, self._append_many, self._chunk = appender(self._writer)
+        self._compiled = None  # compiled_log, where the per-step messages are written by compiled calls
+        if compiled and self._chunk is not None:
+            from . import compiled_log
+            self._compiled = compiled_log
         try:
             self._start(process, dialect, mavlink_version, link, mavlink_topics, live)
         except OSError as e:
@@ -436,6 +442,14 @@ class RunLog:
             raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
         self._put(self._build, sim_ns, (topic, build, args))
 
+    def publish_rendered(self, topic: str, sim_ns: int, renderer, main, extra, build: Callable[..., Mapping],
+                         *args) -> None:
+        """`publish_built(topic, sim_ns, build, *args)`'s message, its JSON rendered by `renderer(main, extra)`
+        (`compiled_log.Renderer`: one compiled call) when it is written. The renderer's first message is
+        also built and encoded the general way; if the two differ, that renderer is dropped for good
+        (`renderer.on`) and every message of it takes the general path (a `/log` warning says so)."""
+        self._put(self._render, sim_ns, (topic, renderer, main, extra, build, args))
+
     def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
         """The vehicle pose (NED, body-to-NED quaternion w, x, y, z) to `/vehicle/pose` and `/tf`
         (`ned -> base_link`); the static `map -> ned` goes to `/tf` once per simulated second."""
@@ -570,6 +584,17 @@ class RunLog:
 
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
+        if self._compiled is not None and self._live is None and (copy := self._lean_copies.renderer(frame)):
+            cls, renderer = copy  # the lockstep pair: both records in one compiled call
+            raw, channel = self._channels[("raw", direction)], self._mavlink_channel(direction, cls)
+            chunk = self._compiled_room(wall_ns)
+            while (written := self._compiled.frame_records(
+                    chunk.data, chunk.meta, chunk.marks, frame, cls.id, cls.unpacker.size, cls.crc_extra, raw, channel,
+                    renderer.ops, renderer.literals, sim_ns, wall_ns)) == self._compiled.FULL:
+                chunk.grow(2 * MESSAGE_HEAD.size + len(frame) + renderer.size, 2)
+            if written == self._compiled.WRITTEN:
+                self._compiled_written(2)
+                return
         self._add(self._channels[("raw", direction)], sim_ns, wall_ns, frame)
         if self._lean_copies is not None and (copy := self._lean_copies.copy(frame)) is not None:
             self._add(self._mavlink_channel(direction, copy[0]), sim_ns, wall_ns, copy[1])  # the lockstep pair
@@ -625,6 +650,42 @@ class RunLog:
         message = builder(sim_ns, *args)
         TOPICS[topic].check(message)
         self._add(self._json_channel(topic), sim_ns, wall_ns, encode_json(message))
+
+    def _render(self, sim_ns, wall_ns, payload) -> None:
+        topic, renderer, main, extra, build, args = payload
+        if renderer.checked and self._compiled is not None and self._live is None:
+            channel = self._json_channel(topic)
+            chunk = self._compiled_room(wall_ns)
+            while not self._compiled.rendered_record(chunk.data, chunk.meta, chunk.marks, channel, renderer.ops,
+                                                     renderer.literals, main, extra, sim_ns, wall_ns):
+                chunk.grow(MESSAGE_HEAD.size + renderer.size)
+            self._compiled_written(1)
+        elif renderer.checked:
+            self._add(self._json_channel(topic), sim_ns, wall_ns, renderer(main, extra))
+        elif not renderer.on:
+            self._build(sim_ns, wall_ns, (topic, build, args))
+        else:  # its first message: the general path's bytes, compared
+            message = build(sim_ns, *args)
+            TOPICS[topic].check(message)
+            general = encode_json(message)
+            renderer.on = renderer.checked = renderer(main, extra) == general
+            if not renderer.on:
+                self._publish(sim_ns, wall_ns, ("/log", foxglove.log(sim_ns, "warning", f"{topic}: the compiled "
+                              "JSON differs from the general path's; every message takes the general path",
+                              self.process)))
+            self._add(self._json_channel(topic), sim_ns, wall_ns, general)
+
+    def _compiled_room(self, wall_ns: int):
+        """The open chunk, for a compiled write: the batch's records so far appended first, so the
+        file keeps the order of the calls."""
+        if self._records:
+            self._append_many(self._records, wall_ns)
+            self._records.clear()
+        return self._chunk
+
+    def _compiled_written(self, messages: int) -> None:
+        self.stats["messages"] += messages
+        self._chunk.written(int(self._chunk.meta[FILL]))
 
     def _write_vehicle_pose(self, sim_ns, wall_ns, payload) -> None:
         pos, quat = payload
