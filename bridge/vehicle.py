@@ -340,7 +340,9 @@ class SimVehicle(LinkedProcess):
             self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
 
     def _compiled_log(self) -> bool:
-        return self.scenario.controller.kernel == "fast"
+        """With the compiled answer: the path that compiles with numba anyway (the general path and the
+        Python answer import none)."""
+        return self._compiled_answer()
 
     def _log_renderers(self):
         """The compiled (/plant/state, /plant/wrench) when the log is compiled (made at the first call), else None."""

@@ -151,9 +151,13 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
             "/mavlink/out/ODOMETRY", "/controller/state", "/plant/state", "/plant/wrench",
             "/mavlink/out/POSITION_TARGET_LOCAL_NED", "/reference/pose"} <= topics
     if kernel == "fast":  # the lean logs' JSON was rendered compiled, and no renderer was found different
-        copies = [process.log._lean_copies._renderers for process in (controller, vehicle)]
+        compiled = [process for process in (controller, vehicle) if process.log.compiled]
+        # the bridge's with its compiled answer only: lockstep, wrench mode, perfect sensors
+        assert compiled == ([controller, vehicle] if name == "paper_bgf" else [controller])
+        copies = [process.log._lean_copies._renderers for process in compiled]
         assert None not in copies, "a compiled copy of the lockstep pair was dropped"
-        renderers = [*copies[0].values(), *copies[1].values(), controller._renderer, *vehicle._renderers]
+        renderers = [renderer for kept in copies for renderer in kept.values()] + [controller._renderer]
+        renderers += list(vehicle._renderers) if vehicle in compiled else []
         assert all(renderer.on and renderer.checked for renderer in renderers)
     if name == "current_spiral_extended":
         assert "/controller/navigation" in topics
