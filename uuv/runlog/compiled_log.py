@@ -75,17 +75,22 @@ def _put(data, at, size, value):
         data[at + i] = (value >> np.uint64(8 * i)) & np.uint64(0xFF)
 
 
-def _compile():
-    """The renderer and the two record writers; they close over the stamp of the files whose numbers
-    and functions they compile in (`json_template`'s ops, `json_numbers`, `mcap_append`'s record layout),
-    so a change there compiles them again (`jit.stamp`)."""
-    stamp = jit.stamp(Path(T.__file__), Path(json_numbers.__file__), Path(mcap_append.__file__))  # jit's own too
-    head, fixed, opcode = mcap_append.MESSAGE_HEAD.size, mcap_append.FIXED, int(mcap_append.Opcode.MESSAGE)
-    fill_at, marks_at, number = mcap_append.FILL, mcap_append.MARKS, T.MAX_NUMBER
-    magic, signed, signature_len = 0xFD, 1, 13  # MAVLink 2's start byte, incompat flag "signed", signature length
-    ops_t, bytes_t, frame_t = types.int64[:, ::1], types.uint8[::1], types.Bytes(types.uint8, 1, "C", readonly=True)
-    vector, meta_t = types.float64[::1], types.int64[::1]
-    signature = types.int64(ops_t, bytes_t, vector, vector, frame_t, bytes_t, types.int64)
+_OPS, _BYTES, _FRAME = types.int64[:, ::1], types.uint8[::1], types.Bytes(types.uint8, 1, "C", readonly=True)
+_VECTOR, _META = types.float64[::1], types.int64[::1]
+
+
+def _stamp() -> int:
+    """What the compiled calls close over (`jit.stamp`): the files whose numbers and functions they
+    compile in (`json_template`'s ops, `json_numbers`, `mcap_append`'s layouts), so a change there
+    compiles them again. Only numbers are closed over: a closed-over function makes numba's cache miss
+    every time (it cannot key it), so the calls between them go through this module's globals."""
+    return jit.stamp(Path(T.__file__), Path(json_numbers.__file__), Path(mcap_append.__file__))
+
+
+def _compile_render():
+    """The renderer (see `Renderer`)."""
+    stamp = _stamp()
+    signature = types.int64(_OPS, _BYTES, _VECTOR, _VECTOR, _FRAME, _BYTES, types.int64)
 
     @numba.njit(signature, cache=True, nogil=True)
     def render(ops, literals, main, extra, frame, out, at):
@@ -139,31 +144,51 @@ def _compile():
                     at = write_double(out, at, np.uint64(_field(frame, a, 8, limit)).view(np.float64))
         return at
 
-    @numba.njit(cache=True, nogil=True)
-    def record(data, meta, marks, channel, log_time, publish_time, at, end):
-        """The Message record whose data is data[at + head:end] (written): its head and its mark."""
-        _put(data, at, 1, np.uint64(opcode))
-        _put(data, at + 1, 8, np.uint64(end - at - head + fixed))
-        _put(data, at + 9, 2, np.uint64(channel))
-        _put(data, at + 11, 4, np.uint64(0))
-        _put(data, at + 15, 8, np.uint64(log_time))
-        _put(data, at + 23, 8, np.uint64(publish_time))
-        k = meta[marks_at]
-        marks[3 * k], marks[3 * k + 1], marks[3 * k + 2] = channel, log_time, at
-        meta[marks_at], meta[fill_at] = k + 1, end
+    return render
 
-    def room(data, meta, marks, size, messages):
-        return meta[fill_at] + size <= data.shape[0] and 3 * (meta[marks_at] + messages) <= marks.shape[0]
 
-    room = numba.njit(cache=True, nogil=True)(room)
+render = _compile_render()
 
-    @numba.njit(types.int64(bytes_t, meta_t, meta_t, frame_t, types.int64, types.int64, types.int64, types.int64,
-                            types.int64, ops_t, bytes_t, types.int64, types.int64), cache=True, nogil=True)
+
+@numba.njit(cache=True, nogil=True)
+def _record(data, meta, marks, channel, log_time, publish_time, at, end, layout):
+    """The Message record whose data is data[at + head:end] (written): its head and its mark, `layout` =
+    (head, fixed, opcode, fill, marks): mcap_append's record layout and OpenChunk's meta slots."""
+    head, fixed, opcode, fill_at, marks_at = layout
+    _put(data, at, 1, np.uint64(opcode))
+    _put(data, at + 1, 8, np.uint64(end - at - head + fixed))
+    _put(data, at + 9, 2, np.uint64(channel))
+    _put(data, at + 11, 4, np.uint64(0))
+    _put(data, at + 15, 8, np.uint64(log_time))
+    _put(data, at + 23, 8, np.uint64(publish_time))
+    k = meta[marks_at]
+    marks[3 * k], marks[3 * k + 1], marks[3 * k + 2] = channel, log_time, at
+    meta[marks_at], meta[fill_at] = k + 1, end
+
+
+@numba.njit(cache=True, nogil=True)
+def _room(data, meta, marks, size, messages, fill_at, marks_at):
+    return meta[fill_at] + size <= data.shape[0] and 3 * (meta[marks_at] + messages) <= marks.shape[0]
+
+
+def _compile_records():
+    """The two record writers: a frame's (`frame_records`), a rendered state's (`rendered_record`)."""
+    stamp = _stamp()
+    head, fixed, opcode = mcap_append.MESSAGE_HEAD.size, mcap_append.FIXED, int(mcap_append.Opcode.MESSAGE)
+    fill_at, marks_at, number = mcap_append.FILL, mcap_append.MARKS, T.MAX_NUMBER
+    layout = (head, fixed, opcode, fill_at, marks_at)
+    magic, signed, signature_len = 0xFD, 1, 13  # MAVLink 2's start byte, incompat flag "signed", signature length
+    bytes_t, meta_t = _BYTES, _META
+
+    @numba.njit(types.int64(bytes_t, meta_t, meta_t, _FRAME, types.int64, types.int64, types.int64, types.int64,
+                            types.int64, _OPS, bytes_t, types.int64, types.int64), cache=True, nogil=True)
     def frame_records(data, meta, marks, frame, msgid, size, extra, raw, copy, ops, literals, log_time, publish_time):
         """A frame's two messages: its bytes on channel `raw`, its JSON copy (the template) on `copy`,
         WRITTEN; FULL, nothing written, if the open chunk has no room (`OpenChunk.grow`); NOT_WHOLE if it
         is not a whole MAVLink 2 frame of message `msgid` (payload `size`, CRC `extra`) whose CRC is right
         (the checks of `lean.unpacked`: its copy is then the general path's business)."""
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return NOT_WHOLE
         n = len(frame)
         if n < 12 or frame[0] != magic or (frame[7] | frame[8] << 8 | frame[9] << 16) != msgid:
             return NOT_WHOLE
@@ -172,29 +197,31 @@ def _compile():
             return NOT_WHOLE
         if _crc(frame, 1, 10 + length, extra) != (frame[10 + length] | frame[11 + length] << 8):
             return NOT_WHOLE
-        if not room(data, meta, marks, 2 * head + n + literals.shape[0] + number * ops.shape[0], 2):
+        if not _room(data, meta, marks, 2 * head + n + literals.shape[0] + number * ops.shape[0], 2, fill_at, marks_at):
             return FULL
         at = meta[fill_at]
         for i in range(n):
             data[at + head + i] = frame[i]
-        record(data, meta, marks, raw, log_time, publish_time, at, at + head + n)
+        _record(data, meta, marks, raw, log_time, publish_time, at, at + head + n, layout)
         at = meta[fill_at]
-        record(data, meta, marks, copy, log_time, publish_time, at,
-               render(ops, literals, np.empty(0), np.empty(0), frame, data, at + head))
+        _record(data, meta, marks, copy, log_time, publish_time, at,
+                render(ops, literals, np.empty(0), np.empty(0), frame, data, at + head), layout)
         return WRITTEN
 
-    @numba.njit(types.boolean(bytes_t, meta_t, meta_t, types.int64, ops_t, bytes_t, vector, vector, types.int64,
+    @numba.njit(types.boolean(bytes_t, meta_t, meta_t, types.int64, _OPS, bytes_t, _VECTOR, _VECTOR, types.int64,
                               types.int64), cache=True, nogil=True)
     def rendered_record(data, meta, marks, channel, ops, literals, main, extra, log_time, publish_time):
         """A message on `channel` whose JSON is the template's over `main` and `extra`; False as above."""
-        if not room(data, meta, marks, head + literals.shape[0] + number * ops.shape[0], 1):
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return False
+        if not _room(data, meta, marks, head + literals.shape[0] + number * ops.shape[0], 1, fill_at, marks_at):
             return False
         at = meta[fill_at]
-        record(data, meta, marks, channel, log_time, publish_time, at,
-               render(ops, literals, main, extra, _NO_FRAME, data, at + head))
+        _record(data, meta, marks, channel, log_time, publish_time, at,
+                render(ops, literals, main, extra, _NO_FRAME, data, at + head), layout)
         return True
 
-    return render, frame_records, rendered_record
+    return frame_records, rendered_record
 
 
 class Renderer:
@@ -213,4 +240,4 @@ class Renderer:
         return self._out[:render(self.ops, self.literals, main, extra, frame, self._out, 0)].tobytes()
 
 
-render, frame_records, rendered_record = _compile()
+frame_records, rendered_record = _compile_records()
