@@ -314,9 +314,8 @@ class SimVehicle(LinkedProcess):
             self._publish_wrench(outputs)
         t, current, error_code = self.k * self.dt, self.current, self.plant.error_code
         if (renderers := self._log_renderers()) is not None:
-            self.log.publish_rendered("/plant/state", sim_ns, renderers[0], outputs,
-                                      np.array((t, *current, error_code), dtype=float), plant_state_message,
-                                      t, outputs, current, error_code)
+            self.log.publish_rendered("/plant/state", sim_ns, renderers[0], outputs, (t, *current, error_code),
+                                      plant_state_message, t, outputs, current, error_code)
         else:
             self.log.publish_built("/plant/state", sim_ns, plant_state_message, t, outputs, current, error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
@@ -333,9 +332,8 @@ class SimVehicle(LinkedProcess):
         self._wrench_log = None
         sim_ns, t = wire.usec(k * self.dt) * 1000, k * self.dt
         if (renderers := self._log_renderers()) is not None:
-            self.log.publish_rendered("/plant/wrench", sim_ns, renderers[1], outputs,
-                                      np.array((t, *requested), dtype=float), plant_wrench_message, t, requested,
-                                      outputs)
+            self.log.publish_rendered("/plant/wrench", sim_ns, renderers[1], outputs, (t, *requested),
+                                      plant_wrench_message, t, requested, outputs)
         else:
             self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
 

@@ -445,9 +445,12 @@ class RunLog:
     def publish_rendered(self, topic: str, sim_ns: int, renderer, main, extra, build: Callable[..., Mapping],
                          *args) -> None:
         """`publish_built(topic, sim_ns, build, *args)`'s message, its JSON rendered by `renderer(main, extra)`
-        (`compiled_log.Renderer`: one compiled call) when it is written. The renderer's first message is
+        (`compiled_log.Renderer`: one compiled call) when it is written; `main` a float64 array, `extra` one
+        or a tuple of numbers (made an array when written: the caller pays for the tuple only). The renderer's first message is
         also built and encoded the general way; if the two differ, that renderer is dropped for good
         (`renderer.on`) and every message of it takes the general path (a `/log` warning says so)."""
+        if topic not in TOPICS:
+            raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
         self._put(self._render, sim_ns, (topic, renderer, main, extra, build, args))
 
     def vehicle_pose(self, sim_ns: int, pos, quat_wxyz) -> None:
@@ -653,6 +656,8 @@ class RunLog:
 
     def _render(self, sim_ns, wall_ns, payload) -> None:
         topic, renderer, main, extra, build, args = payload
+        if type(extra) is tuple:
+            extra = np.array(extra, dtype=float)
         if renderer.checked and self._compiled is not None and self._live is None:
             channel = self._json_channel(topic)
             chunk = self._compiled_room(wall_ns)
