@@ -28,6 +28,11 @@ the open batch, which the loop's next idle turn (`work`) closes and writes as on
 step's 4-8 messages, their records appended at once (`mcap_append`'s `append_many`), one wall clock
 for them as publish_time; past the bound the caller writes the oldest batch itself.
 
+Why `compiled` (the fast kernel's logs, issue 14): a lockstep step's frames and state topics are then
+written by compiled calls straight into the open chunk (`compiled_log.py`: a frame's two records in one
+call, a state topic's in another), each template checked once against the general path's encoding;
+with a live view attached every message takes the general path (the view wants the bytes).
+
 Why it survives a crash: chunks are small and the writer flushes at least every `flush_interval`
 seconds, so a killed process loses at most that, plus what is still queued. mcap's Writer keeps
 schema and channel records in the open chunk, and writes no chunk without a message: the log writes
@@ -196,7 +201,8 @@ class RunLog:
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
     `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
-    thread), in idle mode the messages (IDLE_MAX_QUEUE: see the module's docstring).
+    thread), in idle mode the messages (IDLE_MAX_QUEUE: see the module's docstring). `compiled`: the
+    lockstep pair and `publish_rendered`'s topics written by compiled calls (needs numba; see above).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
