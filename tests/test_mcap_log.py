@@ -318,3 +318,24 @@ def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flu
     read = [(m.channel_id, m.log_time, m.data, m.publish_time)
             for _, _, m in make_reader(io.BytesIO(files["packed"])).iter_messages(log_time_order=False)]
     assert sorted(read) == sorted((used[i], t, d, p) for i, (_, t, d, p) in enumerate(messages))
+
+
+def test_a_builder_that_raises_in_a_batch_costs_its_own_message_only(tmp_path):
+    """Idle mode: a step's batch whose middle message's builder raises (a bug). The loop gets that error
+    from `work`, the batch's other messages are written, and the log closes readable with them."""
+    def broken(sim_ns):
+        raise ZeroDivisionError("a builder's bug")
+
+    path = tmp_path / "controller.mcap"
+    log = RunLog(path, "controller", background="idle")
+    log.publish("/controller/state", controller_state(1), 1 * DT_NS)
+    log.publish_built("/controller/state", 2 * DT_NS, broken)
+    log.publish("/controller/state", controller_state(3), 3 * DT_NS)
+    with pytest.raises(ZeroDivisionError, match="a builder's bug"):
+        while log.work():
+            pass
+    log.publish("/controller/state", controller_state(4), 4 * DT_NS)
+    log.close()
+    with open(path, "rb") as f:
+        times = [m.log_time for _, _, m in make_reader(f).iter_messages(topics=["/controller/state"])]
+    assert times == [1 * DT_NS, 3 * DT_NS, 4 * DT_NS]

@@ -499,15 +499,25 @@ class RunLog:
 
     def _write_batch(self, sim_ns, wall_ns, batch) -> None:
         """Idle mode: a batch's messages, each by its handler, their records appended at once (one
-        `append_many` of mcap_append: the same bytes as one append each)."""
+        `append_many` of mcap_append: the same bytes as one append each). A handler that raises (a
+        builder's bug) costs its own message only: the rest of the batch is written, then its error
+        raised to the owner's loop; a file that cannot be written (OSError) stops the batch there."""
         self._backlog -= len(batch)
-        records = self._records = []
+        records, failed = [], None
+        self._records = records
         try:
             for handler, log_ns, payload in batch:
-                handler(log_ns, wall_ns, payload)
+                try:
+                    handler(log_ns, wall_ns, payload)
+                except OSError:
+                    raise
+                except Exception as e:
+                    failed = failed or e
         finally:
             self._records = None
             self._append_many(records, wall_ns)
+        if failed is not None:
+            raise failed
 
     def _run(self) -> None:
         try:
