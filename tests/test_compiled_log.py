@@ -198,7 +198,8 @@ def test_the_compiled_records_are_the_packed_appends_messages_indexed_and_counte
         summary = reader.get_summary()
         statistics[how] = (summary.statistics.message_count, summary.statistics.message_start_time,
                            summary.statistics.message_end_time, dict(summary.statistics.channel_message_counts))
-        read[how] = [(channel.topic, m.log_time, m.publish_time, bytes(m.data)) for _, channel, m in reader.iter_messages()]
+        read[how] = [(channel.topic, m.log_time, m.publish_time, bytes(m.data))
+                     for _, channel, m in reader.iter_messages()]
         assert len(summary.chunk_indexes) > 10
     assert read["compiled"] == read["packed"] and len(read["packed"]) == 3 * len(rows)
     assert statistics["compiled"] == statistics["packed"]

@@ -207,7 +207,9 @@ class _SplitChunk:
         chunk's channels in the order they were first seen (the order of mcap's counts and indexes)."""
         statistics, times = self.statistics, marks[:, 1]
         first, last = int(times.min()), int(times.max())
-        statistics.message_start_time = first if statistics.message_count == 0 else min(first, statistics.message_start_time)
+        if statistics.message_count:
+            first = min(first, statistics.message_start_time)
+        statistics.message_start_time = first
         statistics.message_end_time = max(last, statistics.message_end_time)
         statistics.message_count += len(marks)
         channels, seen, counts = np.unique(marks[:, 0], return_index=True, return_counts=True)

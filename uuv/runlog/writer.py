@@ -452,9 +452,10 @@ class RunLog:
                          *args) -> None:
         """`publish_built(topic, sim_ns, build, *args)`'s message, its JSON rendered by `renderer(main, extra)`
         (`compiled_log.Renderer`: one compiled call) when it is written; `main` a float64 array, `extra` one
-        or a tuple of numbers (made an array when written: the caller pays for the tuple only). The renderer's first message is
-        also built and encoded the general way; if the two differ, that renderer is dropped for good
-        (`renderer.on`) and every message of it takes the general path (a `/log` warning says so)."""
+        or a tuple of numbers (made an array when written: the caller pays for the tuple only). The
+        renderer's first message is also built and encoded the general way; if the two differ, that
+        renderer is dropped for good (`renderer.on`) and every message of it takes the general path (a
+        `/log` warning says so)."""
         if topic not in TOPICS:
             raise KeyError(f"{topic!r} is not a logged topic (see bridge.log_topics.TOPICS)")
         self._put(self._render, sim_ns, (topic, renderer, main, extra, build, args))
@@ -603,7 +604,8 @@ class RunLog:
 
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
-        if self._compiled is not None and self._live is None and (copy := self._lean_copies.renderer(frame)):
+        if (self._compiled is not None and self._live is None and self._lean_copies is not None
+                and (copy := self._lean_copies.renderer(frame))):
             cls, renderer = copy  # the lockstep pair: both records in one compiled call
             raw, channel = self._channels[("raw", direction)], self._mavlink_channel(direction, cls)
             chunk = self._compiled_room(wall_ns)
