@@ -220,3 +220,17 @@ def test_a_frame_that_is_not_whole_is_logged_raw_only(tmp_path):
     assert _log_messages(path, "/mavlink/raw") == [good, bad_crc, short, good]
     assert len(_log_messages(path, "/mavlink/in/ODOMETRY")) == 2
     assert log._lean_copies._renderers is not None  # compiled all along
+
+
+def test_a_compiled_log_of_another_dialect_writes_its_frames_the_general_way(tmp_path):
+    """The lean copies are ardupilotmega's: with another dialect a compiled log has none, and a lockstep
+    frame still gets its raw record and its decoded copy (pymavlink's), as in a log that is not compiled."""
+    _compiled()
+    frame = _frames(mavlink.MAVLink_odometry_message, np.random.default_rng(2), 1)[0]
+    path = tmp_path / "bridge.mcap"
+    with RunLog(path, "bridge", dialect="common", background="idle", compiled=True) as log:
+        log.mavlink("out", None, 0, frame)
+        while log.work():
+            pass
+    assert _log_messages(path, "/mavlink/raw") == [frame]
+    assert len(_log_messages(path, "/mavlink/out/ODOMETRY")) == 1
