@@ -18,7 +18,7 @@ from bridge.vehicle import plant_state_message, plant_state_template, plant_wren
 from controller.process import state_message, state_template
 from uuv.mavlink import lean
 from uuv.runlog.json_template import F64, Template, frame_template
-from uuv.runlog.mcap_append import FILL, MESSAGE_HEAD, appender
+from uuv.runlog.mcap_append import FILL, appender
 from uuv.runlog.mavlink_schema import message_fields
 from uuv.runlog.writer import RunLog, encode_json
 from uuv.scenario import load_scenario

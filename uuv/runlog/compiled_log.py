@@ -47,11 +47,10 @@ def _field(frame, at, size, end):
 
 @numba.njit(cache=True, nogil=True)
 def _write_uint(out, at, value):
-    """An unsigned 64-bit integer's decimal digits (a uint64_t field: orjson's bytes of the int)."""
-    if value >> np.uint64(63) == 0:
-        return write_int(out, at, np.int64(value))
-    digits = 0
-    rest = value
+    """An unsigned 64-bit integer's decimal digits (a uint64_t field: orjson's bytes of the int). Its own
+    digits, not `write_int`'s: a module-level function cached on this file alone must call nothing of
+    another file's, or a change there would leave it stale (the stamp covers `_compile_render` only)."""
+    digits, rest = 1, value // np.uint64(10)
     while rest:
         rest //= np.uint64(10)
         digits += 1

@@ -8,8 +8,9 @@ array as orjson writes a list of floats. The caller guarantees room: MAX_DOUBLE 
 MAX_INT (20) an integer; less raises IndexError (numba checks no bounds). The digits are Ryu's (Adams,
 "Ryu: fast float-to-string conversion", PLDI 2018): the shortest decimal that parses back to the same
 double, the nearest to it when several are that short (ties to an even last digit), from one
-64x128-bit product per bound, no big integers and no float formatting. Its multipliers (the top 125 bits of 5^i, or of 2^k / 5^q rounded up) and
-shifts are computed here at import with Python's exact integers, one row per binary exponent.
+64x128-bit product per bound, no big integers and no float formatting. Its multipliers (the top 125
+bits of 5^i, or of 2^k / 5^q rounded up) and shifts are computed here at import with Python's exact
+integers, one row per binary exponent.
 orjson's layout, measured on every decimal exponent and digit count (orjson 3.13.0): a number whose
 scientific exponent E (x = d.ddd * 10^E) is in -5 <= E < 16 is written fixed (`0.00001`,
 `1000000000000000.0`, `123.456`, with `.0` when it has no fraction), any other in exponent notation

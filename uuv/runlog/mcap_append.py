@@ -33,7 +33,6 @@ alone and gives no OpenChunk, so a version change costs speed, never correctness
 import struct
 import zlib
 from collections.abc import Callable
-from io import BytesIO
 
 import lz4.frame
 import numpy as np
