@@ -3,12 +3,13 @@
 Why: with the controller's answer compiled, the bridge's path from the command's read to the next
 state's `sendto` was the longest of a step: 68-110 us of Python (`FastAnswer.answer`: the byte
 checks, `Signing.check`, `Plant.set_wrench`, `Plant.step`, `StateFrame.pack`, the signature) around
-~4 us of C. Here the same common case (`fast_answer.FastAnswer`'s docstring) takes: the signature's
-check (`Signing.verdict`: hashlib, one call), ONE numba call (`answer` below: the frame's byte checks
-and CRC, the controls -> requested wrench with the same float32 -> float64 products, fmi2SetReal of
+~4 us of C. Here the same common case (`fast_answer.FastAnswer`'s docstring) takes ONE numba call
+(`answer` below: the command's signature checked as `Signing.verdict` checks it, for a stream it has
+seen and within the kept replay window (`Signing.prepare_compiled`), the frame's byte checks and
+CRC, the controls -> requested wrench with the same float32 -> float64 products, fmi2SetReal of
 the wrench -- and of the current when the ocean varies, as `SimVehicle._drive` --, fmi2DoStep,
-fmi2GetReal into the plant's `outputs`, the ODOMETRY's payload, header and CRC packed into the
-preallocated frame `StateFrame` makes), the state's signature (hashlib, one call) and the `sendto`.
+fmi2GetReal into the plant's `outputs`, the ODOMETRY's payload, header, CRC and signature packed
+into the preallocated frame `StateFrame` makes) and the `sendto`.
 What follows the `sendto` is the Python answer's (`FastAnswer.read`, `FastAnswer.answered`), in its order.
 
 A datagram the compiled call does not take (any check failed) moves no state and goes to the general
@@ -20,7 +21,6 @@ points are called by address (`Plant.c_step`) through `_c_call`: an address is a
 cached function does not depend on where this process loaded the FMU.
 """
 
-import hashlib
 import time
 
 import numpy as np
@@ -42,9 +42,9 @@ CALL_FUNCTION = ("fmi2SetReal", "fmi2SetReal", "fmi2DoStep", "fmi2GetReal")  # i
 FMI_WARNING = 1  # a status above it is a failure (`plant.WARNING`)
 
 # --- io (int64) -----------------------------------------------------------------------------------------
-(IO_PEER_SYSTEM, IO_PEER_COMPONENT, IO_T_USEC, IO_NEXT_USEC, IO_SEQ, IO_LINK_ID, IO_TIMESTAMP, IO_SIGNED,
- IO_VARYING, IO_COMPONENT, IO_SET_REAL, IO_DO_STEP, IO_GET_REAL, IO_CALL, IO_STATUS) = range(15)
-N_IO = 15
+(IO_PEER_SYSTEM, IO_PEER_COMPONENT, IO_T_USEC, IO_NEXT_USEC, IO_SEQ, IO_LINK_ID, IO_SIGNED, IO_VARYING,
+ IO_COMPONENT, IO_SET_REAL, IO_DO_STEP, IO_GET_REAL, IO_CALL, IO_STATUS, IO_SIGN) = range(15)
+N_IO = IO_SIGN + jit.SIGN_SLOTS  # IO_SIGN: the signing's slots (`jit.SIGN_*`)
 # --- fio (float64) ----------------------------------------------------------------------------------------
 F_FULL_SCALE, F_LIMIT, F_TIME, F_DT = 0, 6, 7, 8
 N_F = 9
@@ -67,6 +67,8 @@ def _c_call(typingctx, address, a, b, c, d):
 
 
 _crc = numba.njit(cache=True, nogil=True)(jit.crc)
+_signature = numba.njit(cache=True, nogil=True)(jit.signature)
+_verified = numba.njit(cache=True, nogil=True)(jit.verified)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -118,6 +120,11 @@ def _compile(signed_flag: int, state_length: int):
             return NOT_MINE
         if frame[5] != io[IO_PEER_SYSTEM] or frame[6] != io[IO_PEER_COMPONENT]:
             return NOT_MINE
+        if signed:  # `Signing.verdict`'s check, for a stream it has seen, with the kept window's bound
+            digest = np.empty(6, dtype=np.uint8)
+            _signature(out[:KEY_LEN], frame, n - 6, digest, 0)
+            if not _verified(frame, n, digest, io, IO_SIGN):
+                return NOT_MINE
         if _crc(frame, 1, mode_at + 1, command_extra) != (frame[mode_at + 1] | frame[mode_at + 2] << 8):
             return NOT_MINE
         if _bytes_at(frame, 10, 8) != io[IO_T_USEC]:
@@ -163,7 +170,8 @@ def _compile(signed_flag: int, state_length: int):
         out[end], out[end + 1] = value & 0xFF, value >> 8
         if signed:
             out[end + 2] = io[IO_LINK_ID]
-            _put_bytes(out, end + 3, 6, io[IO_TIMESTAMP])
+            _put_bytes(out, end + 3, 6, io[IO_SIGN + jit.SIGN_OUT])
+            _signature(out[:KEY_LEN], out[KEY_LEN:], end + 9 - KEY_LEN, out, end + 9)
         return FRAMED
 
     return answer
@@ -213,15 +221,8 @@ class CompiledAnswer(FastAnswer):
         if (v._waiting is None or v._answered or len(data) != self.command_length or v.k >= self.last_step
                 or not self.link.from_peer(self.transport.last_sender)):
             return None
-        verdict = None
-        if signing is not None:
-            verdict = signing.verdict(data)
-            if type(verdict) is not tuple:
-                return None  # unsigned, a bad signature, a replay: the general path refuses it and counts it
-            signing.cover(verdict[1])  # before it takes effect (`Signing.accept` after the answer)
-            signing.keep_near_wall_clock(mav)
-            signing.cover_outgoing(mav)
-            io[IO_TIMESTAMP] = mav.signing.timestamp
+        if signing is not None:  # checked in the call: a refusal, a new stream, a window to write go to the general path
+            stream = signing.prepare_compiled(data, mav, io, IO_SIGN)
         io[IO_PEER_SYSTEM], io[IO_PEER_COMPONENT] = v.peer
         io[IO_T_USEC], io[IO_NEXT_USEC], io[IO_SEQ] = v.t_usec, wire.usec((v.k + 1) * v.dt), mav.seq
         plant = self.plant
@@ -235,16 +236,13 @@ class CompiledAnswer(FastAnswer):
             if code != FRAMED:
                 self._failed(code, mark)
             plant.time += v.dt  # as `Plant.step`
-            if signing is not None:
-                n = KEY_LEN + self.n
-                self.buffer[n - 6:n] = hashlib.sha256(self.view[:n - 6]).digest()[:6]
             self.transport.write(self.frame)
             v._state_sent = time.monotonic()
-            lean.advance(mav, self.n)
         finally:  # the command's stream recorded after the send (covered before it), also if the plant failed
-            if verdict is not None:
-                signing.accept(*verdict)
+            if signing is not None:
+                signing.accept_compiled(stream, mav, io, IO_SIGN)
             self.read(data, received)
+        lean.advance(mav, self.n)
         return self.answered(self.requested.tolist(), self.frame)
 
     def _failed(self, code: int, mark: int):

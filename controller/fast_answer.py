@@ -4,11 +4,11 @@ lockstep ODOMETRY's datagram to its HIL_ACTUATOR_CONTROLS's `sendto` in one comp
 Why: with the fast kernel the law costs ~24 us, but the Python around it -- splitting, decoding and
 counting the frame, `state_from_odometry`, the command packed and framed -- cost ~130 us more on the
 critical path (README "Where a fast-kernel lockstep step goes"). Here the common case, a valid
-lockstep ODOMETRY of the attached vehicle on its own socket, takes: the signature's check
-(`Signing.verdict`: hashlib, one call), one numba call (`answer` below: the frame's checks, its
-decoding from the fixed layout, the state's checks, the fast kernel's step, the command's payload,
-CRC and header packed into a preallocated buffer, in place of `lean.decode`, `state_from_odometry`,
-`Controller.update` and `lean.pack`), the command's signature (hashlib, one call) and the `sendto`.
+lockstep ODOMETRY of the attached vehicle on its own socket, takes one numba call (`answer` below:
+the frame's signature checked as `Signing.verdict` checks it, the frame's checks, its decoding from
+the fixed layout, the state's checks, the fast kernel's step, the command's payload, CRC, header
+and signature packed into a preallocated buffer, in place of `Signing.verdict`, `lean.decode`,
+`state_from_odometry`, `Controller.update`, `lean.pack` and hashlib) and the `sendto`.
 Everything else the general path does for that state -- recording the signature's timestamp,
 counting and logging both frames, the controller's state, the log's `/controller/state`, the 10-Hz
 reference report, the timing figures -- follows the `sendto`, in the same order, with the same
@@ -18,7 +18,10 @@ What it takes is a strict subset of what the general path answers: the compiled 
 when every check passes with a margin (the quaternion norm and the speed bounds 1e-9 inside theirs,
 since `math.hypot` and a square root may differ in the last bit), and moves no state otherwise; the
 datagram then goes to the general path (`Link.receive`'s `answer`), which refuses it, or answers it,
-exactly as before: every counter keeps its reason. HEARTBEATs, every other message, a re-sent
+exactly as before: every counter keeps its reason. That includes a signed state of a stream the
+process has not seen yet (the general path's window check for a new stream reads the wall clock) and
+one whose timestamp, or the answer's, is beyond the kept replay window (`Signing.cover` must write
+the window first: `Signing.prepare_compiled`). HEARTBEATs, every other message, a re-sent
 state, the reference kernel, the ArduSub profile and `--wire pymavlink` never come here.
 
 The compiled function calls the fast kernel's `step`; numba's cache does not follow a call into
@@ -27,7 +30,6 @@ the cache's key: a changed kernel compiles this function again (~20-40 s once) i
 copy with the old kernel inside.
 """
 
-import hashlib
 import sys
 import time
 from pathlib import Path
@@ -52,8 +54,8 @@ ANSWERED, FINISHED, NOT_MINE, KERNEL_FAILED = 0, 1, 2, 3  # sent; stepped, the r
 
 # --- io (int64): in, then out --------------------------------------------------------------------------
 (IO_PEER_SYSTEM, IO_PEER_COMPONENT, IO_SYSTEM, IO_COMPONENT, IO_SIGNED, IO_LINK_ID, IO_THRUSTERS,
- IO_LAST_USEC, IO_SEQ, IO_TIMESTAMP, IO_TIME_USEC, IO_LENGTH) = range(12)
-N_IO = 12
+ IO_LAST_USEC, IO_SEQ, IO_TIME_USEC, IO_LENGTH, IO_SIGN) = range(12)  # IO_SIGN: jit.SIGN_SLOTS from there
+N_IO = IO_SIGN + jit.SIGN_SLOTS
 # --- fio (float64): the limits of `Controller.finished`, the full scale, the measurement -------------
 F_LAST_TIME, F_DURATION_END, F_TIME_LIMIT_END, F_FULL_SCALE, F_POS, F_QUAT, F_NU = 0, 1, 2, 3, 9, 12, 16
 N_F = 22
@@ -66,6 +68,8 @@ def _stamp() -> int:
 
 
 _crc = numba.njit(cache=True, nogil=True)(jit.crc)
+_signature = numba.njit(cache=True, nogil=True)(jit.signature)
+_verified = numba.njit(cache=True, nogil=True)(jit.verified)
 
 
 def _compile():
@@ -106,6 +110,10 @@ def _compile():
             return NOT_MINE
         if frame[5] != io[IO_PEER_SYSTEM] or frame[6] != io[IO_PEER_COMPONENT]:
             return NOT_MINE
+        if signed:  # `Signing.verdict`'s check, for a stream it has seen, with the kept window's bound
+            _signature(out[:KEY_LEN], frame, n - 6, payload, odometry_size)
+            if not _verified(frame, n, payload[odometry_size:], io, IO_SIGN):
+                return NOT_MINE
         if _crc(frame, 1, 10 + length, odometry_extra) != (frame[10 + length] | frame[11 + length] << 8):
             return NOT_MINE
         # decoded from the fixed layout (MAVLink 2's trimmed trailing zeros restored)
@@ -180,10 +188,12 @@ def _compile():
         end += 2
         if signed:
             out[end] = io[IO_LINK_ID]
-            timestamp = io[IO_TIMESTAMP]
+            timestamp = io[IO_SIGN + jit.SIGN_OUT]
             for i in range(6):
                 out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
-            end += 7 + 6  # the signature's 6 bytes: SHA-256, after the call
+            end += 7
+            _signature(out[:KEY_LEN], out[at:], end - at, out, end)
+            end += 6
         io[IO_LENGTH] = end - at
         return ANSWERED
 
@@ -258,15 +268,11 @@ class FastAnswer:
         process, link, io, mav = self.process, self.link, self.io, self.link.mav
         if len(data) < 12 or data[7] != 0x4B or data[8] != 1 or data[9] or process.peer is None:
             return None  # not an ODOMETRY (0x14B): no hashing for it
-        signing, verdict = self.signing, None
+        signing = self.signing
         if signing is not None:
-            verdict = signing.verdict(data)
-            if type(verdict) is not tuple:
+            if len(data) < 12 + 1 + lean.SIGNATURE_LEN:
                 return None
-            signing.cover(verdict[1])
-            signing.keep_near_wall_clock(mav)
-            signing.cover_outgoing(mav)
-            io[IO_TIMESTAMP] = mav.signing.timestamp
+            stream = signing.prepare_compiled(data, mav, io, IO_SIGN)
         io[IO_PEER_SYSTEM], io[IO_PEER_COMPONENT] = process.peer
         io[IO_LAST_USEC] = -1 if process._last_usec is None else process._last_usec
         self.fio[F_LAST_TIME] = np.nan if self.controller._time is None else self.controller._time
@@ -276,13 +282,11 @@ class FastAnswer:
             return None
         if code == ANSWERED:
             n = int(io[IO_LENGTH])
-            if signing is not None:
-                self.buffer[KEY_LEN + n - 6:KEY_LEN + n] = hashlib.sha256(self.view[:KEY_LEN + n - 6]).digest()[:6]
             link.transport.write(self.view[KEY_LEN:KEY_LEN + n])
             sent = time.monotonic()
         # -- after the answer: what the general path does for this state, in its order ---------------
-        if verdict is not None:
-            signing.accept(*verdict)
+        if signing is not None:
+            signing.accept_compiled(stream, mav, io, IO_SIGN)
         link.last_receive_wall = received
         link.count_in("ODOMETRY", process.peer, data[4], frame=data)  # logged at the last step's time, as there
         t_usec = int(io[IO_TIME_USEC])

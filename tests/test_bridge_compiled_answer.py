@@ -24,7 +24,7 @@ from bridge.vehicle import ANSWERED, SimVehicle, Stats
 from uuv.core.disturbance import current_from
 from uuv.mavlink import lean, wire
 from uuv.mavlink import signing as signing_module
-from uuv.mavlink.signing import Signing
+from uuv.mavlink.signing import ReplayWindow, Signing
 from uuv.scenario import load_scenario
 
 KEY = bytes(range(32))
@@ -33,6 +33,7 @@ VARYING = {"current.mean": [0.5, 0.0, 0.0], "current.sigma": [0.05, 0.05, 0.01],
            "current.seed": 12}  # current_spiral's water, seen with perfect sensors (the fast answer's case)
 SCENARIOS = {"paper_bgf": {}, "paper_bgf in a varying current": VARYING}
 STEPS = 40
+STREAM = (0, wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT)  # the commands' signing stream
 
 
 @pytest.fixture(autouse=True)
@@ -53,6 +54,7 @@ def _vehicle(scenario, signed: bool, sent: list, calls: list) -> Vehicle:
     signing = Signing(KEY) if signed else None
     if signing is not None:
         signing.sign_outgoing(mav)
+        signing.streams[STREAM] = NOW - 1  # the controller's HEARTBEAT at the attach: its stream is known
     transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5),
                                 write=lambda frame: sent.append(bytes(frame)))
     link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
@@ -150,7 +152,7 @@ def test_the_compiled_answer_is_the_python_answer_and_the_general_path_bit_for_b
                                                                            sum(map(len, frames)))
         if signed:
             assert mav.signing.timestamp == general.link.mav.signing.timestamp
-            assert v.signing.streams == {(0, wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT): NOW + STEPS - 1}
+            assert v.signing.streams == {STREAM: NOW + STEPS - 1}
     if SCENARIOS[name]:
         assert compiled.v.current == python.v.current == general.ocean.value.tolist() != general.current  # it varied
 
@@ -192,13 +194,36 @@ def test_the_compiled_answer_declines_what_is_not_the_common_case_with_nothing_m
     for what, data in declined.items():
         assert FastAnswer(v, last_step=100).answer(data) is None, what  # the Python answer declines it too
         assert answer(data) is None, what
-        assert sent == calls == [] and (v.signing is None or v.signing.streams == {}), what
+        assert sent == calls == [] and (v.signing is None or v.signing.streams == {STREAM: NOW - 1}), what
         assert np.array_equal(_bits(v.plant.outputs), _bits(before)) and v.plant.time == 0.0, what
         assert (v.k, mav.seq, mav.total_packets_sent) == (0, 0, 0), what
     declines_a_stranger_and_an_unawaited_command(v, answer, good, sent)
     assert CompiledAnswer(v, last_step=0).answer(good) is None and sent == []  # at the time limit's step
     assert answer(good) is ANSWERED and len(sent) == 1
     assert answer(command(10_000)) is None  # answered: what follows is the next step's, for the general path
+
+
+def test_a_new_stream_and_the_kept_windows_edge_go_to_the_general_path(tmp_path):
+    """What only the compiled check declines (`jit.verified`): a command of a stream not seen yet and one
+    beyond the kept replay window go to the general path with nothing moved; `Signing.check` there takes
+    them (the window written first), and the next command is the compiled call's again."""
+    scenario = load_scenario("paper_bgf")
+    controller = mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)
+    Signing(KEY).sign_outgoing(controller)  # three commands for step 0, signed at NOW, NOW + 1, NOW + 2
+    full_scale = np.array(scenario.full_scale)
+    first, second, third = (bytes(lean.actuator_controls(0, 0.1 * full_scale, full_scale).pack(controller))
+                            for _ in range(3))
+    sent, calls = [], []
+    v = _vehicle(scenario, True, sent, calls)
+    answer, before = CompiledAnswer(v, last_step=10).answer, v.plant.outputs.copy()
+    v.signing.streams.clear()
+    assert answer(first) is None and v.signing.check(first) is None  # a new stream: the general path's
+    v.signing.window = window = ReplayWindow(KEY, tmp_path)
+    window.save(NOW)  # the kept window ends before the next command's timestamp (NOW + 1)
+    assert answer(second) is None and sent == calls == [] and v.k == 0
+    assert np.array_equal(_bits(v.plant.outputs), _bits(before)) and v.signing.streams == {STREAM: NOW}
+    assert v.signing.check(second) is None and window.leased > NOW + 1  # written before it was accepted
+    assert answer(third) is ANSWERED and v.signing.streams == {STREAM: NOW + 2} and len(sent) == 1
 
 
 @pytest.mark.parametrize("call", ["fmi2SetReal", "fmi2DoStep"])

@@ -11,6 +11,8 @@ import hashlib
 import os
 from pathlib import Path
 
+import numpy as np
+
 from uuv.core.cache import cache_root
 from uuv.core.errors import UserError
 
@@ -50,3 +52,92 @@ def crc(data, start, end, extra):
         tmp = (tmp ^ (tmp << 4)) & 0xFF
         value = ((value >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
     return value
+
+
+def _root_bits(p: int, k: int) -> int:
+    """The first 32 bits of the fractional part of p ** (1 / k), exactly (FIPS 180-4's constants)."""
+    scaled = p << (32 * k)
+    x = int(p ** (1 / k) * 2 ** 32)  # within a few units of the k-th root of `scaled`
+    while x ** k > scaled:
+        x -= 1
+    while (x + 1) ** k <= scaled:
+        x += 1
+    return x & 0xFFFFFFFF
+
+
+_PRIMES = [p for p in range(2, 312) if all(p % d for d in range(2, int(p ** 0.5) + 1))]  # the first 64
+SHA256_K = np.array([_root_bits(p, 3) for p in _PRIMES], dtype=np.int64)
+SHA256_H = np.array([_root_bits(p, 2) for p in _PRIMES[:8]], dtype=np.int64)
+
+
+def signature(key, data, end, out, at):
+    """out[at:at + 6] = the first 6 bytes of SHA-256(key + data[:end]): a MAVLink 2 frame's signature
+    (the key, then the frame up to its timestamp's end). SHA-256 (FIPS 180-4) in 64-bit integers
+    masked to 32 bits, the message read in place through its padding: no copy of key + frame. Why here:
+    both processes' compiled answers check a frame's signature and sign their own inside their one
+    call (hashlib from Python cost ~11-16 us of each critical path, measured in place). Plain Python
+    like `crc`: each compiled caller wraps it. `out` may be `data`'s buffer, past `end`."""
+    mask, length = 0xFFFFFFFF, key.shape[0] + end
+    blocks = (length + 72) // 64  # the message, the 0x80 byte and its 64-bit length
+    h = SHA256_H.copy()
+    w = np.empty(64, dtype=np.int64)
+    for block in range(blocks):
+        for t in range(16):
+            word = 0
+            for j in range(4):
+                i = block * 64 + 4 * t + j
+                if i < key.shape[0]:
+                    byte = np.int64(key[i])
+                elif i < length:
+                    byte = np.int64(data[i - key.shape[0]])
+                elif i == length:
+                    byte = 0x80
+                elif i >= blocks * 64 - 8:
+                    byte = ((8 * length) >> (8 * (blocks * 64 - 1 - i))) & 0xFF
+                else:
+                    byte = 0
+                word = (word << 8) | byte
+            w[t] = word
+        for t in range(16, 64):
+            x, y = w[t - 15], w[t - 2]
+            s0 = (((x >> 7) | (x << 25)) ^ ((x >> 18) | (x << 14))) & mask ^ (x >> 3)
+            s1 = (((y >> 17) | (y << 15)) ^ ((y >> 19) | (y << 13))) & mask ^ (y >> 10)
+            w[t] = (w[t - 16] + s0 + w[t - 7] + s1) & mask
+        a, b, c, d, e, f, g, hh = h[0], h[1], h[2], h[3], h[4], h[5], h[6], h[7]
+        for t in range(64):
+            s1 = (((e >> 6) | (e << 26)) ^ ((e >> 11) | (e << 21)) ^ ((e >> 25) | (e << 7))) & mask
+            choice = (e & f) ^ (~e & g)
+            t1 = (hh + s1 + choice + SHA256_K[t] + w[t]) & mask
+            s0 = (((a >> 2) | (a << 30)) ^ ((a >> 13) | (a << 19)) ^ ((a >> 22) | (a << 10))) & mask
+            t2 = (s0 + ((a & b) ^ (a & c) ^ (b & c))) & mask
+            hh, g, f, e, d, c, b, a = g, f, e, (d + t1) & mask, c, b, a, (t1 + t2) & mask
+        for i, v in enumerate((a, b, c, d, e, f, g, hh)):
+            h[i] = (h[i] + v) & mask
+    for i in range(6):
+        out[at + i] = (h[i // 4] >> (24 - 8 * (i % 4))) & 0xFF
+
+
+# io slots of a compiled path that checks and signs (`Signing.prepare_compiled` fills the first four,
+# `verified` the fifth): the stream's last timestamp (-1: not seen yet), the floor, the kept window's
+# limit, the answer's timestamp, the frame's timestamp
+SIGN_LAST, SIGN_FLOOR, SIGN_LIMIT, SIGN_OUT, SIGN_IN = range(5)
+SIGN_SLOTS = 5
+
+
+def verified(frame, n, digest, io, at):
+    """Whether the signed frame[:n], whose signature `digest` should be (`signature` of it), passes as
+    `Signing.verdict` passes the next frame of a stream it has seen, with its timestamp and the answer's
+    within the kept window (`Signing.cover` would not write first): then io[at + SIGN_IN] = its
+    timestamp. False leaves the frame to the general path (a new stream, a refusal, a window to write),
+    nothing moved. Plain Python like `crc`."""
+    differ = 0
+    timestamp = np.int64(0)
+    for i in range(6):
+        differ |= digest[i] ^ frame[n - 6 + i]
+        timestamp |= np.int64(frame[n - 12 + i]) << (8 * i)
+    last, limit = io[at + SIGN_LAST], io[at + SIGN_LIMIT]
+    if (differ or last < 0 or timestamp <= last or timestamp <= io[at + SIGN_FLOOR] or timestamp > limit
+            or io[at + SIGN_OUT] > limit):
+        return False
+    io[at + SIGN_IN] = timestamp
+    return True

@@ -38,6 +38,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from uuv.core.cache import cache_root
 from uuv.core.errors import UserError
+from uuv.mavlink import jit
 
 EPOCH_2015 = 1420070400  # s, Unix time of 2015-01-01 00:00 UTC
 NEW_STREAM_WINDOW = 60 * 100_000  # a new stream may start at most 60 s behind our clock (10 us units)
@@ -46,6 +47,7 @@ SIGNATURE_LEN = 13
 MAX_KEY_FILE = 4096  # bytes: a key or a passphrase; anything larger is not a key file
 LEASE_S = 1.0  # how far ahead of what was signed or accepted the kept window runs (see above)
 LEASE = int(LEASE_S * 100_000)  # the same in the signing clock's units (10 us)
+UNLIMITED = 1 << 48  # beyond every 6-byte timestamp: no kept window to cover
 _MAGIC_V2 = 0xFD
 
 
@@ -239,6 +241,28 @@ class Signing:
         here on loses nothing)."""
         if self.window is not None:
             self.window.cover(timestamp)
+
+    def prepare_compiled(self, frame: bytes, mav: mavlink.MAVLink, io, at: int) -> tuple:
+        """For a compiled path that checks signed `frame` and signs its answer in one call (`jit.signature`,
+        `jit.verified`): io[at:at + 4] = the last timestamp of the frame's stream (-1: not seen yet, left to
+        `verdict`), the floor, the timestamp the kept window covers (`cover` writes nothing up to it) and
+        the answer's (`keep_near_wall_clock`'s, not yet applied): the slots `jit.SIGN_*`. Returns the
+        stream, for `accept_compiled`."""
+        stream = (frame[-SIGNATURE_LEN], frame[5], frame[6])
+        window = self.window
+        io[at + jit.SIGN_LAST] = self.streams.get(stream, -1)
+        io[at + jit.SIGN_FLOOR] = self.floor
+        io[at + jit.SIGN_LIMIT] = window.leased if window is not None and not window.broken else UNLIMITED
+        io[at + jit.SIGN_OUT] = max(mav.signing.timestamp, wall_timestamp())
+        return stream
+
+    def accept_compiled(self, stream: tuple, mav: mavlink.MAVLink, io, at: int) -> None:
+        """The compiled path took the frame: `accept` it (at its timestamp, `jit.verified`'s), the answer's
+        timestamp kept and the window renewed ahead of both, as `verdict`, `accept`,
+        `keep_near_wall_clock` and `cover_outgoing` do on the general path."""
+        self.accept(stream, int(io[at + jit.SIGN_IN]))
+        mav.signing.timestamp = timestamp = int(io[at + jit.SIGN_OUT])
+        self.cover(timestamp)
 
     def sign_outgoing(self, mav: mavlink.MAVLink, link_id: int = 0) -> None:
         """Make `mav` sign what it packs (pymavlink's packing is sound; only its checking is not),
