@@ -201,6 +201,29 @@ def test_one_receive_reads_every_datagram_the_peer_has_queued(pair):
     assert not vehicle.transport.peer_waiting() and vehicle.receive(0.01) == []
 
 
+def test_a_datagram_on_the_general_path_leaves_what_follows_to_the_next_calls_fast_path(pair):
+    """With a fast path (`answer`), a datagram it declines ends the call: the caller handles it, and the
+    next call's fast path tries what came behind it, in order. (Read in the same call, the next command
+    went to the general path behind the controller's 10-Hz report, in ~5-8 % of a fast run's steps.)"""
+    vehicle, controller, _, _ = pair
+    controller.send(wire.heartbeat(vehicle=False))
+    vehicle.reply_to(receive_one(vehicle)[0].address)
+    tried = []
+
+    def answer(data):
+        tried.append(data[7])  # the message id's low byte
+        return "answered" if data[7] == mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS else None
+
+    controller.send(wire.heartbeat(vehicle=False))  # the general path's
+    controller.send(wire.actuator_controls(1, np.zeros(6), np.ones(6)))  # the fast path's
+    wait_for(vehicle.transport.peer_waiting, "the heartbeat", timeout=5.0)
+    time.sleep(0.05)  # both queued
+    first = vehicle.receive(0.05, answer)
+    assert [m.get_type() for m in first] == ["HEARTBEAT"]
+    assert vehicle.receive(0.05, answer) == ["answered"]
+    assert tried == [mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS]
+
+
 def test_what_the_peer_sent_just_before_the_latch_comes_before_what_it_sent_after(pair):
     """At the latch the peer gets a socket of its own, and what it sends from then on goes there; what it
     sent just before still waits on the shared queue. That comes first: once, in a full suite, the

@@ -505,7 +505,10 @@ class Link:
         counting and logging included) is put in the list in the message's place, None sends the
         datagram on the general path. A handled datagram ends the peer's reads: the bridge's fast path
         answers one command a step, and a command that came during its work after the send would
-        otherwise go to the general path (about half of them with a fast controller)."""
+        otherwise go to the general path (about half of them with a fast controller). With an `answer`,
+        a datagram on the general path ends them too, for the same reason: the controller's 10-Hz
+        reference report came right behind a command, and the next command, read in the same call
+        behind it, took the general path in 105-155 of 2,000 steps (a fast-kernel run)."""
         transport = self.transport
         # the peer's datagrams read at the latch need no wait; the others' are read on their path, budgeted
         quiet = (self._wait(timeout) if timeout > 0 and not transport.peer_early else False) and not transport.others_early
@@ -516,6 +519,8 @@ class Link:
             if answer is None or general or (handled := answer(data)) is None:
                 self._take(data, messages)
                 general = True  # what follows waits its turn: the fast path would answer it first
+                if answer is not None:
+                    break  # handled by the caller first, then the next call's fast path tries what follows
             else:
                 messages.append(handled)
                 break  # what comes next is the next step's: read by the owner's next call, which its fast path can take
