@@ -1,6 +1,6 @@
 """Benchmark of the controller's log work in a lockstep step (`uuv.runlog.step_log_bench`): the calls
-a fast-path step makes after its `sendto` -- both frames counted and logged, `_logged_step` -- and the
-idle-time writing of what they queued.
+a fast-path step makes after its `sendto` -- both frames counted and logged, `FastAnswer.logged` (the
+state, the compiled reference report) -- and the idle-time writing of what they queued.
 
     python -m controller.bench_step_log CONTROLLER.mcap [STEPS [ROUNDS]]
 """
@@ -16,10 +16,12 @@ RECEIVED = mavlink.MAVLink_odometry_message.id  # the frames the controller answ
 
 
 def _controller(scenario, path: Path, states: list[bytes]) -> tuple[float, float]:
+    from controller.fast_answer import FastAnswer
     from controller.process import ControllerProcess
     from uuv.mavlink import lean, wire
     process = step_log_bench.attach(ControllerProcess(scenario, "udpin:127.0.0.1:0", path), path, "controller",
                                     (wire.VEHICLE_SYSTEM, wire.VEHICLE_COMPONENT))
+    fast = FastAnswer(process)
 
     def answer(state):
         t_usec, pos, quat, nu = wire.state_from_odometry(lean.decode(state))
@@ -32,7 +34,7 @@ def _controller(scenario, path: Path, states: list[bytes]) -> tuple[float, float
         process.link.count_in("ODOMETRY", process.peer, state[4], frame=state)
         process.t_usec = t_usec
         process.link.count_out("HIL_ACTUATOR_CONTROLS", command)
-        process._logged_step(t_usec)
+        fast.logged(t_usec)
 
     return step_log_bench.timed(process, states, answer, log_step)
 

@@ -44,9 +44,12 @@ from . import _fast_kernel, fast
 numba = fast._numba()  # imported by `_fast_kernel` already, with its cache under UUV_COSIM_CACHE
 
 ODOMETRY, CONTROLS = mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message
+POSITION_TARGET, ATTITUDE_TARGET = mavlink.MAVLink_position_target_local_ned_message, mavlink.MAVLink_attitude_target_message
+POSITION_SIZE, ATTITUDE_SIZE = POSITION_TARGET.unpacker.size, ATTITUDE_TARGET.unpacker.size  # 51, 37 bytes
 KEY_LEN = 32  # the out buffer starts with the signing key: SHA-256(key + frame) is then one call
 ODOMETRY_SIZE, CONTROLS_SIZE = ODOMETRY.unpacker.size, CONTROLS.unpacker.size  # 233, 81 bytes
 MARGIN = 1e-9  # how far inside the wire's bounds a state must be for the fast path (see above)
+SIGNED_FLAG = mavlink.MAVLINK_IFLAG_SIGNED
 
 # --- what the compiled call returns -------------------------------------------------------------------
 ANSWERED, FINISHED, NOT_MINE, KERNEL_FAILED = 0, 1, 2, 3  # sent; stepped, the reference flown (no command);
@@ -74,7 +77,7 @@ _verified = numba.njit(cache=True, nogil=True)(jit.verified)
 
 def _compile():
     """The compiled answer (compiled, or loaded from UUV_COSIM_CACHE/numba). Only plain numbers are
-    closed over (the cache's key pickles them); the kernel's step and `_crc` are module globals."""
+    closed over (the cache's key pickles them); the kernel's step, `_crc` and `_framed` are module globals."""
     types = numba.types
     vector, matrix = types.float64[::1], types.float64[:, ::1]
     signature = types.int64(types.Array(types.uint8, 1, "C", readonly=True), types.int64[::1], vector,
@@ -84,8 +87,7 @@ def _compile():
     odometry_id, odometry_extra, odometry_size = ODOMETRY.id, ODOMETRY.crc_extra, ODOMETRY_SIZE
     controls_id, controls_extra, controls_size = CONTROLS.id, CONTROLS.crc_extra, CONTROLS_SIZE
     local_ned, body_frd = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD
-    armed, lockstep, signed_flag = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP, \
-        mavlink.MAVLINK_IFLAG_SIGNED
+    armed, lockstep = mavlink.MAV_MODE_FLAG_SAFETY_ARMED, mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
     max_jump = wire.usec(wire.MAX_TIME_JUMP_S)
     quaternion_slack, max_position = wire.QUATERNION_SLACK - MARGIN, wire.MAX_POSITION_M
     max_speed, max_rate = wire.MAX_SPEED_M_S - MARGIN, wire.MAX_RATE_RAD_S - MARGIN
@@ -101,7 +103,7 @@ def _compile():
             return NOT_MINE
         # the frame: one whole signed (or, unsigned link, unsigned) ODOMETRY of the attached vehicle, its CRC
         n, signed = frame.shape[0], io[IO_SIGNED]
-        if n < 12 or frame[0] != magic or frame[2] != (signed_flag if signed else 0):
+        if n < 12 or frame[0] != magic or frame[2] != (SIGNED_FLAG if signed else 0):
             return NOT_MINE
         length = frame[1]
         if n != 12 + length + (signature_len if signed else 0) or length < 1 or length > odometry_size:
@@ -172,43 +174,103 @@ def _compile():
             for i in range(6):
                 controls[i] = np.float32(row[o_tau_applied + i] / fio[F_FULL_SCALE + i])
         payload[80] = armed
-        kept = controls_size
-        while kept > 1 and payload[kept - 1] == 0:  # MAVLink 2 drops trailing zeros, keeping one byte
-            kept -= 1
-        # the frame (lean.pack's), after the key
-        at = KEY_LEN
-        out[at], out[at + 1], out[at + 2], out[at + 3] = magic, kept, signed_flag if signed else 0, 0
-        out[at + 4], out[at + 5], out[at + 6] = io[IO_SEQ], io[IO_SYSTEM], io[IO_COMPONENT]
-        out[at + 7], out[at + 8], out[at + 9] = controls_id & 0xFF, (controls_id >> 8) & 0xFF, controls_id >> 16
-        for i in range(kept):
-            out[at + 10 + i] = payload[i]
-        value = _crc(out, at + 1, at + 10 + kept, controls_extra)
-        end = at + 10 + kept
-        out[end], out[end + 1] = value & 0xFF, value >> 8
-        end += 2
-        if signed:
-            out[end] = io[IO_LINK_ID]
-            timestamp = io[IO_SIGN + jit.SIGN_OUT]
-            for i in range(6):
-                out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
-            end += 7
-            _signature(out[:KEY_LEN], out[at:], end - at, out, end)
-            end += 6
-        io[IO_LENGTH] = end - at
+        io[IO_LENGTH] = _framed(out, KEY_LEN, payload, controls_size, controls_id, controls_extra, io[IO_SEQ], io,
+                                io[IO_SIGN + jit.SIGN_OUT]) - KEY_LEN
         return ANSWERED
 
     return answer
 
 
-_ANSWER = None
+@numba.njit(cache=True, nogil=True)
+def _framed(out, at, payload, size, message_id, crc_extra, seq, io, timestamp):
+    """payload[:size] framed into out[at:] as `lean.pack` frames it: MAVLink 2's trailing zeros dropped
+    (one byte kept), the header of the link's ids (io), the CRC, and on a signed link the signature
+    block under `timestamp` (out[:KEY_LEN] is the key). Returns the frame's end."""
+    signed = io[IO_SIGNED]
+    kept = size
+    while kept > 1 and payload[kept - 1] == 0:
+        kept -= 1
+    out[at], out[at + 1], out[at + 2], out[at + 3] = lean.MAGIC_V2, kept, SIGNED_FLAG if signed else 0, 0
+    out[at + 4], out[at + 5], out[at + 6] = seq, io[IO_SYSTEM], io[IO_COMPONENT]
+    out[at + 7], out[at + 8], out[at + 9] = message_id & 0xFF, (message_id >> 8) & 0xFF, message_id >> 16
+    for i in range(kept):
+        out[at + 10 + i] = payload[i]
+    end = at + 10 + kept
+    value = _crc(out, at + 1, end, crc_extra)
+    out[end], out[end + 1] = value & 0xFF, value >> 8
+    end += 2
+    if signed:
+        out[end] = io[IO_LINK_ID]
+        for i in range(6):
+            out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
+        end += 7
+        _signature(out[:KEY_LEN], out[at:], end - at, out, end)
+        end += 6
+    return end
 
 
-def compiled():
-    """The compiled answer, compiled (~20-40 s once) or loaded from the cache (~0.1 s) on first use."""
-    global _ANSWER
-    if _ANSWER is None:
-        _ANSWER = _compile()
-    return _ANSWER
+def _compile_report():
+    """The compiled 10-Hz reference report (`FastAnswer.report`); plain numbers closed over, as `_compile`."""
+    types = numba.types
+    signature = types.int64(types.float64[::1], types.int64[::1], types.uint8[::1], types.uint8[::1])
+    stamp = _stamp()
+    o_pos, o_quat, o_nu = fast.O_POS_D, fast.O_QUAT_D, fast.O_NU_D
+    position_id, position_extra, position_size = POSITION_TARGET.id, POSITION_TARGET.crc_extra, POSITION_SIZE
+    attitude_id, attitude_extra, attitude_size = ATTITUDE_TARGET.id, ATTITUDE_TARGET.crc_extra, ATTITUDE_SIZE
+    position_only, local_ned = wire._POSITION_ONLY, mavlink.MAV_FRAME_LOCAL_NED
+    throttle_ignore = mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE
+
+    @numba.njit(signature, cache=True, nogil=True)
+    def report(row, io, payload, out):
+        """POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET of the step's row at io[IO_TIME_USEC] framed back to
+        back after the key, at sequence numbers io[IO_SEQ] and the next and signing timestamps
+        io[IO_SIGN + SIGN_OUT] and the next: returns the first's end (io[IO_LENGTH], the second's), or -1,
+        nothing framed, when the second's timestamp is beyond the kept window."""
+        timestamp = io[IO_SIGN + jit.SIGN_OUT]
+        if stamp < 0 or (io[IO_SIGNED] and timestamp + 1 > io[IO_SIGN + jit.SIGN_LIMIT]):
+            return -1
+        ms = io[IO_TIME_USEC] // 1000
+        # time_boot_ms, x y z, vx vy vz, afx afy afz yaw yaw_rate, type_mask, coordinate_frame
+        for i in range(position_size):
+            payload[i] = 0
+        payload[0:4].view(np.uint32)[0] = ms
+        values = payload[4:48].view(np.float32)
+        eta, e1, e2, e3 = row[o_quat], row[o_quat + 1], row[o_quat + 2], row[o_quat + 3]
+        x, y, z = row[o_nu], row[o_nu + 1], row[o_nu + 2]
+        c1, c2, c3 = e2 * z - e3 * y, e3 * x - e1 * z, e1 * y - e2 * x  # Rquat_times, term for term
+        for i in range(3):
+            values[i] = np.float32(row[o_pos + i])
+        values[3] = np.float32(x + 2.0 * (eta * c1 + e2 * c3 - e3 * c2))
+        values[4] = np.float32(y + 2.0 * (eta * c2 + e3 * c1 - e1 * c3))
+        values[5] = np.float32(z + 2.0 * (eta * c3 + e1 * c2 - e2 * c1))
+        payload[48], payload[49], payload[50] = position_only & 0xFF, position_only >> 8, local_ned
+        first = _framed(out, KEY_LEN, payload, position_size, position_id, position_extra, io[IO_SEQ], io, timestamp)
+        # time_boot_ms, q[4], body_roll_rate body_pitch_rate body_yaw_rate, thrust, type_mask
+        for i in range(attitude_size):
+            payload[i] = 0
+        payload[0:4].view(np.uint32)[0] = ms
+        values = payload[4:36].view(np.float32)
+        for i in range(4):
+            values[i] = np.float32(row[o_quat + i])
+        for i in range(3):
+            values[4 + i] = np.float32(row[o_nu + 3 + i])
+        payload[36] = throttle_ignore
+        io[IO_LENGTH] = _framed(out, first, payload, attitude_size, attitude_id, attitude_extra, (io[IO_SEQ] + 1) % 256,
+                                io, timestamp + 1)
+        return first
+
+    return report
+
+
+_COMPILED: dict = {}
+
+
+def compiled(report: bool = False):
+    """The compiled answer (or, `report`, the compiled reference report), compiled (~20-40 s once) or
+    loaded from the cache (~0.1 s) on first use."""
+    if report not in _COMPILED:
+        _COMPILED[report] = _compile_report() if report else _compile()
+    return _COMPILED[report]
 
 
 class Answered:
@@ -241,12 +303,12 @@ class FastAnswer:
     def __init__(self, process):
         self.process, self.link, self.controller = process, process.link, process.controller
         self.law = self.controller._fast
-        self._answer = compiled()
+        self._answer, self._report = compiled(), compiled(report=True)
         self.signing = process.link.signing
         self.io = np.zeros(N_IO, dtype=np.int64)
         self.fio = np.zeros(N_F)
         self.payload = np.zeros(ODOMETRY_SIZE + 7, dtype=np.uint8)  # the state's, then the command's
-        self.buffer = bytearray(KEY_LEN + 10 + CONTROLS_SIZE + 2 + lean.SIGNATURE_LEN)
+        self.buffer = bytearray(KEY_LEN + 2 * (12 + POSITION_SIZE + lean.SIGNATURE_LEN))  # the report's two frames, or the command
         self.out = np.frombuffer(self.buffer, dtype=np.uint8)
         self.view = memoryview(self.buffer)
         io, fio, mav = self.io, self.fio, self.link.mav
@@ -260,6 +322,7 @@ class FastAnswer:
         fio[F_DURATION_END], fio[F_TIME_LIMIT_END] = run.duration - slack, run.time_limit - slack
         fio[F_FULL_SCALE:F_FULL_SCALE + 6] = process.full_scale
         self._arrays = self.law._arrays
+        self.row = self._arrays[-2]  # the kernel's row of the step (`answer`'s `row`)
 
     def __call__(self, data: bytes) -> Answered | None:
         """The datagram `data` of the attached peer answered (an `Answered`), or None: the general
@@ -303,10 +366,41 @@ class FastAnswer:
         process._last_command = lean.Outgoing(CONTROLS, frame[10:10 + kept] + bytes(CONTROLS_SIZE - kept))
         link.count_out(CONTROLS.msgname, frame)
         process.last_command_wall = sent
-        process._logged_step(t_usec)
+        self.logged(t_usec)
         process.compute_s.append(sent - received)
         process.state_wall.append(received)
         return STATE
+
+    def logged(self, t_usec: int) -> None:
+        """After the command's `sendto`: the step's log and, when due, the reference report
+        (`ControllerProcess._logged_step`'s, the report compiled)."""
+        step = self.controller.last_step()
+        self.process._log_state(step)
+        if t_usec >= self.process._next_report_usec:
+            self.report(t_usec, step)
+
+    def report(self, t_usec: int, step) -> None:
+        """The 10-Hz reference report of step `step` (`ControllerProcess._report_reference`'s two frames,
+        sent, advanced and counted as `Link.send` sends each) framed in one compiled call; the general
+        path's when the kept signing window must be written first. Why: in Python it cost ~200 us every
+        tenth step in place (`Rquat` 34, the packing 20, two `Link.send`s 55 each), on the controller's
+        work between its command and the next state."""
+        process, link, io, mav, signing = self.process, self.link, self.io, self.link.mav, self.signing
+        io[IO_SEQ] = mav.seq
+        if signing is not None:
+            signing.prepare_outgoing(mav, io, IO_SIGN)
+        first = self._report(self.row, io, self.payload, self.out)
+        if first < 0:
+            process._report_reference(t_usec, step)
+            return
+        if signing is not None:
+            signing.signed_compiled(mav, io, IO_SIGN)
+        for start, end, cls in ((KEY_LEN, first, POSITION_TARGET), (first, int(io[IO_LENGTH]), ATTITUDE_TARGET)):
+            frame = bytes(self.view[start:end])
+            link.transport.write(frame)
+            lean.advance(mav, len(frame))
+            link.count_out(cls.msgname, frame)
+        process._next_report_usec = t_usec + wire.usec(wire.TARGET_PERIOD_S)
 
     def _failed(self, t_usec: int):
         """The kernel's gain failed: what `_handle` makes of the error `Controller.update` raises there."""

@@ -122,7 +122,7 @@ class ControllerProcess(LinkedProcess):
         self.controller = Controller(scenario)
         if self.controller.kernel == "fast" and self.profile == "sim":
             from .fast_answer import compiled
-            compiled()  # the fast path's compiled call, ready before the link opens (as the kernel)
+            compiled(), compiled(report=True)  # the fast path's compiled calls, ready before the link opens (as the kernel)
         self.full_scale = np.array(scenario.full_scale)
         self.t_usec = 0
         self.tracking = TrackingFigures()  # the summary's figures, step by step (memory stays flat)
@@ -313,11 +313,14 @@ class ControllerProcess(LinkedProcess):
     def _report_reference(self, t_usec: int, s) -> None:
         """Sim profile: the reference at 10 Hz, for the vehicle's log (a real autopilot is spared it).
         `s`: the step's fields by name (`Controller.last_step`: with the fast kernel, its row; building
-        the whole ControllerState for the three fields read here cost ~50 us every tenth step)."""
+        the whole ControllerState for the three fields read here cost ~50 us every tenth step). The fast
+        kernel's velocity is rotated as its compiled report rotates it (`fast_answer.FastAnswer.report`:
+        `Rquat_times`), the reference kernel's by `Rquat`'s matrix, whose float32 bits the wire kept."""
         if t_usec >= self._next_report_usec:
             report = reference_report if self.link.lean else wire.reference_report
-            for message in report(t_usec, s.pos_desired, Rquat(s.quat_desired) @ s.nu_desired[:3], s.quat_desired,
-                                  s.nu_desired[3:]):
+            quat, nu = s.quat_desired, s.nu_desired
+            pos_dot = Rquat_times(quat.tolist(), nu[:3].tolist()) if type(s) is RowState else Rquat(quat) @ nu[:3]
+            for message in report(t_usec, s.pos_desired, pos_dot, quat, nu[3:]):
                 self.link.send(message)
             self._next_report_usec = t_usec + wire.usec(wire.TARGET_PERIOD_S)
 

@@ -118,8 +118,14 @@ def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bg
                                 timing=ControllerTimeouts(connect_timeout=30, state_timeout=30 if poison_after is None else 1.0,
                                                           ack_timeout=30),
                                 signing=Signing(KEY) if signed else None)
-    answered = []
-    if fast:  # count what the fast path answered itself
+    answered, reported = [], []
+    report = ControllerProcess._report_reference  # the general path's report: the fast path frames its own
+    monkeypatch.setattr(ControllerProcess, "_report_reference", lambda self, t_usec, s: (
+        t_usec >= self._next_report_usec and reported.append(t_usec)) or report(self, t_usec, s))  # the due ones
+    compiled_reports = []
+    if fast:  # count what the fast path answered (and reported) itself
+        compiled_report = FastAnswer.report
+        monkeypatch.setattr(FastAnswer, "report", lambda self, *a: compiled_reports.append(a) or compiled_report(self, *a))
         call = FastAnswer.__call__
         monkeypatch.setattr(FastAnswer, "__call__", lambda self, data: answered.append(call(self, data)) or answered[-1])
     else:
@@ -176,7 +182,8 @@ def _fly(tmp_path, name: str, fast: bool, monkeypatch, scenario: str = "paper_bg
     sock.close()
     assert result["code"] == 0 and process.outcome == "complete"
     return {"process": process, "received": received, "log": _messages(process.log_path),
-            "answered": sum(a is STATE for a in answered), "states": len(process.compute_s)}
+            "answered": sum(a is STATE for a in answered), "states": len(process.compute_s), "reported": len(reported),
+            "compiled_reports": len(compiled_reports)}
 
 
 def _messages(path) -> list:
@@ -199,6 +206,9 @@ def test_the_fast_path_answers_counts_and_logs_as_the_general_path(tmp_path, mon
     a, b = fast["process"], general["process"]
     assert fast["answered"] == fast["states"] - 2  # all but the re-sent state and the one on the bound
     assert fast["answered"] > 20 and general["answered"] == 0
+    reports = sum(f[7] == mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET for f in fast["received"])
+    assert general["reported"] == reports and fast["compiled_reports"] >= 2  # the fast path's own, but for a state
+    assert fast["compiled_reports"] + fast["reported"] == reports  # of the general path's
     assert a.counters() == b.counters()
     signature = {"rejected_frame_unsigned", "rejected_frame_bad_signature", "rejected_frame_replayed",
                  "rejected_frame_bad_crc"}
@@ -249,3 +259,44 @@ def test_a_gain_that_fails_in_the_fast_path_is_handled_as_on_the_general_path(tm
     assert len(errors[0]) == 4  # the five sent after it but the re-sent one (answered again)
     assert errors[0] == errors[1]  # at the same times, the same error (the traceback's last line)
     assert all("P^-1 is no longer positive definite" in e for _, e in errors[0])
+
+
+@pytest.mark.parametrize("signed", [True, False], ids=["signed", "unsigned"])
+def test_the_compiled_reference_report_is_pymavlinks_two_frames(signed):
+    """The compiled 10-Hz report of a kernel row: POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET as
+    pymavlink packs `wire.reference_report` of the row's reference (the velocity rotated as
+    `Rquat_times`), consecutive sequence numbers (wrapping at 255) and signing timestamps; nothing
+    framed (-1) when the second timestamp is beyond the kept window, which then must be written first."""
+    from controller import fast
+    from controller.fast_answer import (IO_COMPONENT, IO_LENGTH, IO_SEQ, IO_SIGN, IO_SIGNED, IO_SYSTEM, IO_TIME_USEC,
+                                         KEY_LEN, N_IO, compiled)
+    from uuv.core.quaternion import Rquat_times
+    from uuv.mavlink import jit
+
+    rng = np.random.default_rng(5)
+    row = rng.uniform(-3, 3, fast.O_NU_D + 6)
+    quat = rng.normal(size=4)
+    row[fast.O_QUAT_D:fast.O_QUAT_D + 4] = quat / np.linalg.norm(quat)
+    io, timestamp = np.zeros(N_IO, dtype=np.int64), 400_000_000_123
+    io[IO_SYSTEM], io[IO_COMPONENT], io[IO_SIGNED] = wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT, signed
+    io[IO_TIME_USEC], io[IO_SEQ], io[IO_SIGN + jit.SIGN_OUT] = 1_234_567_890, 255, timestamp
+    report, payload = compiled(report=True), np.zeros(300, dtype=np.uint8)
+    out = np.zeros(KEY_LEN + 200, dtype=np.uint8)
+    out[:KEY_LEN] = np.frombuffer(KEY, dtype=np.uint8)
+    io[IO_SIGN + jit.SIGN_LIMIT] = timestamp  # the second frame's timestamp beyond the window
+    if signed:
+        assert report(row, io, payload, out) == -1 and not out[KEY_LEN:].any()
+    io[IO_SIGN + jit.SIGN_LIMIT] = timestamp + 1
+    first = report(row, io, payload, out)
+    mav = mavlink.MAVLink(None, srcSystem=wire.CONTROLLER_SYSTEM, srcComponent=wire.CONTROLLER_COMPONENT)
+    mav.seq = 255
+    if signed:
+        mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = KEY, True, timestamp
+    pos, q, nu = (row[o:o + n] for o, n in ((fast.O_POS_D, 3), (fast.O_QUAT_D, 4), (fast.O_NU_D, 6)))
+    expected = []
+    for message in wire.reference_report(io[IO_TIME_USEC], pos.tolist(), Rquat_times(q.tolist(), nu[:3].tolist()),
+                                         q.tolist(), nu[3:].tolist()):
+        expected.append(bytes(message.pack(mav)))  # signing moves the timestamp on; `send` would the sequence
+        mav.seq = (mav.seq + 1) % 256
+    assert out[KEY_LEN:first].tobytes() == expected[0] and out[first:io[IO_LENGTH]].tobytes() == expected[1]
+    assert [frame[4] for frame in expected] == [255, 0]

@@ -249,18 +249,29 @@ class Signing:
         the answer's (`keep_near_wall_clock`'s, not yet applied): the slots `jit.SIGN_*`. Returns the
         stream, for `accept_compiled`."""
         stream = (frame[-SIGNATURE_LEN], frame[5], frame[6])
-        window = self.window
         io[at + jit.SIGN_LAST] = self.streams.get(stream, -1)
         io[at + jit.SIGN_FLOOR] = self.floor
-        io[at + jit.SIGN_LIMIT] = window.leased if window is not None and not window.broken else UNLIMITED
-        io[at + jit.SIGN_OUT] = max(mav.signing.timestamp, wall_timestamp())
+        self.prepare_outgoing(mav, io, at)
         return stream
 
+    def prepare_outgoing(self, mav: mavlink.MAVLink, io, at: int) -> None:
+        """For a compiled path that signs frames of its own: io[at + SIGN_LIMIT] = the timestamp the kept
+        window covers (beyond it the general path must sign: `cover` writes first), io[at + SIGN_OUT] = the
+        first frame's timestamp (`keep_near_wall_clock`'s, not yet applied); the next frames take +1 each."""
+        window = self.window
+        io[at + jit.SIGN_LIMIT] = window.leased if window is not None and not window.broken else UNLIMITED
+        io[at + jit.SIGN_OUT] = max(mav.signing.timestamp, wall_timestamp())
+
     def accept_compiled(self, stream: tuple, mav: mavlink.MAVLink, io, at: int) -> None:
-        """The compiled path took the frame: `accept` it (at its timestamp, `jit.verified`'s), the answer's
-        timestamp kept and the window renewed ahead of both, as `verdict`, `accept`,
-        `keep_near_wall_clock` and `cover_outgoing` do on the general path."""
+        """The compiled path took the frame: `accept` it (at its timestamp, `jit.verified`'s), then
+        `signed_compiled`: as `verdict`, `accept`, `keep_near_wall_clock` and `cover_outgoing` do on the
+        general path."""
         self.accept(stream, int(io[at + jit.SIGN_IN]))
+        self.signed_compiled(mav, io, at)
+
+    def signed_compiled(self, mav: mavlink.MAVLink, io, at: int) -> None:
+        """The compiled path signed from io[at + SIGN_OUT] on: `mav`'s timestamp kept there (`lean.advance`
+        moves it past each frame sent) and the window renewed ahead of it."""
         mav.signing.timestamp = timestamp = int(io[at + jit.SIGN_OUT])
         self.cover(timestamp)
 
