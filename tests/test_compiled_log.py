@@ -234,3 +234,39 @@ def test_a_compiled_log_of_another_dialect_writes_its_frames_the_general_way(tmp
             pass
     assert _log_messages(path, "/mavlink/raw") == [frame]
     assert len(_log_messages(path, "/mavlink/out/ODOMETRY")) == 1
+
+
+class _Sink:
+    """What the log hands a live view (`RunLog.attach_live`'s interface: `live.py`'s sink), recorded."""
+
+    def __init__(self):
+        self.sent = []
+
+    def wants(self, topic: str) -> bool:
+        return topic.startswith("/mavlink/")
+
+    def send(self, channel, log_time, data, every) -> None:
+        self.sent.append((channel, log_time, bytes(data)))
+
+    def poll(self, now) -> None:
+        pass
+
+
+def test_a_live_view_attached_mid_run_gets_every_frame_the_compiled_records_would_skip(tmp_path):
+    """Compiled frame records bypass the live view; once a view is attached, the frames take the path
+    that hands it each copy (`_frame_records` cleared), and the file has every frame either way."""
+    _compiled()
+    frames = _frames(mavlink.MAVLink_odometry_message, np.random.default_rng(9), 6)
+    path, sink = tmp_path / "controller.mcap", _Sink()
+    with RunLog(path, "controller", background="idle", compiled=True) as log:
+        for k, frame in enumerate(frames):
+            if k == 3:
+                log.attach_live(sink)
+            log.mavlink("in", None, k * 10_000_000, frame)
+            while log.work():
+                pass
+        assert log._frame_records == {}
+    copies = _log_messages(path, "/mavlink/in/ODOMETRY")
+    assert _log_messages(path, "/mavlink/raw") == frames and len(copies) == 6
+    live = [data for _, _, data in sink.sent if data.startswith(b"{")]
+    assert live == copies[3:]
