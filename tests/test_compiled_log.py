@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from bridge.vehicle import plant_state_message, plant_state_template, plant_wrench_message, plant_wrench_template
 from controller.process import state_message, state_template
 from uuv.mavlink import lean
+from uuv.runlog import lean_copy
 from uuv.runlog.json_template import F64, Template, frame_template
 from uuv.runlog.mcap_append import FILL, appender
 from uuv.runlog.mavlink_schema import message_fields
@@ -270,3 +271,26 @@ def test_a_live_view_attached_mid_run_gets_every_frame_the_compiled_records_woul
     assert _log_messages(path, "/mavlink/raw") == frames and len(copies) == 6
     live = [data for _, _, data in sink.sent if data.startswith(b"{")]
     assert live == copies[3:]
+
+
+@pytest.mark.parametrize("direction", ["in", "out"])
+def test_the_reference_reports_copies_are_rendered_compiled_as_the_general_path_writes_them(tmp_path, direction):
+    """The 10-Hz report's POSITION_TARGET_LOCAL_NED and ATTITUDE_TARGET, received (decoded by the link)
+    or sent (frames only): a compiled log's copies are a general log's, and its renderers were checked."""
+    _compiled()
+    rng, decoder = np.random.default_rng(17), mavlink.MAVLink(None)
+    frames = [frame for cls in (mavlink.MAVLink_position_target_local_ned_message, mavlink.MAVLink_attitude_target_message)
+              for frame in _frames(cls, rng, 8)]
+    logs = {}
+    for how in ("compiled", "general"):
+        path = tmp_path / f"{how}.mcap"
+        with RunLog(path, "bridge", background="idle", compiled=how == "compiled") as log:
+            for k, frame in enumerate(frames):
+                log.mavlink(direction, decoder.decode(bytearray(frame)) if direction == "in" else None, k, frame)
+                while log.work():
+                    pass
+            if how == "compiled":
+                assert all(log._lean_copies._renderers[cls].checked for cls in lean_copy.REPORT)
+        logs[how] = {topic: _log_messages(path, topic) for topic in (
+            f"/mavlink/{direction}/POSITION_TARGET_LOCAL_NED", f"/mavlink/{direction}/ATTITUDE_TARGET")}
+    assert logs["compiled"] == logs["general"] and all(len(copies) == 8 for copies in logs["general"].values())

@@ -156,7 +156,10 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
         assert compiled == ([controller, vehicle] if name == "paper_bgf" else [controller])
         copies = [process.log._lean_copies._renderers for process in compiled]
         assert None not in copies, "a compiled copy of the lockstep pair was dropped"
-        renderers = [renderer for kept in copies for renderer in kept.values()] + [controller._renderer]
+        logged = {p: {topic.rsplit("/", 1)[-1] for topic, _ in _messages(tmp_path / f"lean-{p.name}.mcap")}
+                  for p in compiled}  # the classes each log saw (the bridge here is sent no reference report)
+        renderers = [renderer for p in compiled for cls, renderer in p.log._lean_copies._renderers.items()
+                     if cls.msgname in logged[p]] + [controller._renderer]
         renderers += list(vehicle._renderers) if vehicle in compiled else []
         assert all(renderer.on and renderer.checked for renderer in renderers)
     if name == "current_spiral_extended":

@@ -30,7 +30,10 @@ _ODOMETRY_TAIL = struct.Struct("<21f21fBBBBb")  # covariances; frame_id, child_f
 _ODOMETRY_IDS = slice(_ODOMETRY_HEAD.size + 168, _ODOMETRY_HEAD.size + 170)  # frame_id, child_frame_id
 _CONTROLS = struct.Struct("<QQ16fB")  # time_usec, flags, controls[16], mode
 _TAILS_KEPT = 16  # distinct ODOMETRY tails kept encoded (lockstep has one)
+# the controller's 10-Hz reference report (`controller.process.reference_report`): its copies compiled too
+REPORT = (mavlink.MAVLink_position_target_local_ned_message, mavlink.MAVLink_attitude_target_message)
 _LAYOUTS = {cls.id: (cls, cls.unpacker.size, bytes((cls.crc_extra,))) for cls in (ODOMETRY, CONTROLS)}  # by msgid
+_COMPILED_LAYOUTS = {**_LAYOUTS, **{cls.id: (cls, cls.unpacker.size, bytes((cls.crc_extra,))) for cls in REPORT}}
 
 
 def _encoded(cls, frame: bytes, values) -> bytes:
@@ -43,22 +46,25 @@ class LeanCopies:
     frame, else None (any other frame, a bad length or CRC, a template found wrong: the general path's).
     `compiled`: each copy rendered in one compiled call (`compiled_log`, a `json_template.frame_template`
     of the class), the first of each class compared with the copy made here, which is compared with the
-    general path's: a renderer found different is dropped, and the copies are made here again."""
+    general path's: a renderer found different is dropped, and the copies are made here again. Compiled,
+    the reference report's two messages (`REPORT`) are rendered too, their first copies compared with
+    the general path's encoding (in place of ~20 us each in Python, every tenth step in each process)."""
 
     def __init__(self, compiled: bool = False):
         self._tails: dict[bytes, bytes] = {}  # an ODOMETRY tail (the payload from the covariances on) encoded
         self._checked = False  # the controls' copy compared with the general path's once
         self.on = True
-        self._renderers = None
+        self._renderers, self._layouts = None, _LAYOUTS
         if compiled:
             from .compiled_log import Renderer
-            self._renderers = {cls: Renderer(frame_template(cls)) for cls in (ODOMETRY, CONTROLS)}
+            self._renderers = {cls: Renderer(frame_template(cls)) for cls in (ODOMETRY, CONTROLS, *REPORT)}
+            self._layouts = _COMPILED_LAYOUTS
 
     def _class(self, frame: bytes):
         """The class of a whole, valid lockstep frame (its length and CRC as `lean.unpacked` checks them), else None."""
         if not self.on or len(frame) < 12 or frame[0] != 0xFD or frame[9]:
             return None
-        layout = _LAYOUTS.get(frame[7] | frame[8] << 8)
+        layout = self._layouts.get(frame[7] | frame[8] << 8)
         if layout is None:
             return None
         cls, size, extra = layout
@@ -74,7 +80,7 @@ class LeanCopies:
         """(class, its compiled renderer) for a frame whose header names a lockstep message once that
         renderer is checked, else None: the log's compiled record writing then checks the frame and
         renders its copy itself (`compiled_log.frame_records`)."""
-        if self._renderers is None or len(frame) < 10 or (layout := _LAYOUTS.get(frame[7] | frame[8] << 8)) is None:
+        if self._renderers is None or len(frame) < 10 or (layout := self._layouts.get(frame[7] | frame[8] << 8)) is None:
             return None
         renderer = self._renderers[layout[0]]
         return (layout[0], renderer) if renderer.checked else None
@@ -87,10 +93,14 @@ class LeanCopies:
             renderer = self._renderers[cls]
             if renderer.checked:
                 return cls, renderer(frame=frame)
-        size, length = cls.unpacker.size, frame[1]
-        payload = frame[10:10 + length] if length == size else frame[10:10 + length] + bytes(size - length)
-        header = {"seq": frame[4], "sysid": frame[5], "compid": frame[6]}
-        copy = (self._odometry if cls is ODOMETRY else self._controls)(frame, payload, header)
+        if cls in REPORT:  # compiled only: its first copy, the general path's
+            from uuv.mavlink import lean
+            copy = cls, _encoded(cls, frame, lean.unpacked(frame)[1])
+        else:
+            size, length = cls.unpacker.size, frame[1]
+            payload = frame[10:10 + length] if length == size else frame[10:10 + length] + bytes(size - length)
+            header = {"seq": frame[4], "sysid": frame[5], "compid": frame[6]}
+            copy = (self._odometry if cls is ODOMETRY else self._controls)(frame, payload, header)
         if self._renderers is not None:  # the class's first frame: the renderer's copy compared
             renderer.checked = self.on and renderer(frame=frame) == copy[1]
             if not renderer.checked:
