@@ -294,3 +294,42 @@ def test_the_reference_reports_copies_are_rendered_compiled_as_the_general_path_
         logs[how] = {topic: _log_messages(path, topic) for topic in (
             f"/mavlink/{direction}/POSITION_TARGET_LOCAL_NED", f"/mavlink/{direction}/ATTITUDE_TARGET")}
     assert logs["compiled"] == logs["general"] and all(len(copies) == 8 for copies in logs["general"].values())
+
+
+def test_a_steps_messages_written_in_one_call_are_the_file_their_calls_make_one_by_one(tmp_path, monkeypatch):
+    """A bridge's lockstep steps (command in, state out, /plant/wrench, /plant/state): written by one
+    compiled call a step (`RunLog._write_step`) or message by message, the same messages in the same
+    order; the first step (renderers not yet checked) and a step whose state frame is not whole (its
+    raw record only) are written message by message from where the call stopped."""
+    _compiled()
+    rng = np.random.default_rng(23)
+    commands = _frames(mavlink.MAVLink_hil_actuator_controls_message, rng, 40)
+    states = _frames(mavlink.MAVLink_odometry_message, rng, 40)
+    states[17] = states[17][:-1] + bytes([states[17][-1] ^ 1])  # a bad CRC: not whole
+    values = [(rng.normal(size=64), rng.normal(size=6)) for _ in states]
+    renderers = {}
+    fused = []
+    write_step = RunLog._write_step
+    for how in ("fused", "one by one"):
+        if how == "one by one":
+            monkeypatch.setattr(RunLog, "_write_step", lambda self, batch, wall_ns: 0)
+        else:
+            monkeypatch.setattr(RunLog, "_write_step", lambda self, batch, wall_ns: fused.append(
+                write_step(self, batch, wall_ns)) or fused[-1])
+        renderers[how] = (_renderer(plant_state_template()), _renderer(plant_wrench_template()))
+        with RunLog(tmp_path / f"{how}.mcap", "bridge", background="idle", compiled=True) as log:
+            for k, (command, state, (outputs, requested)) in enumerate(zip(commands, states, values)):
+                sim_ns, t = k * 10_000_000, k * 0.01
+                log.mavlink("in", None, sim_ns, command)
+                log.mavlink("out", None, sim_ns + 10_000_000, state)
+                state_renderer, wrench_renderer = renderers[how]
+                log.publish_rendered("/plant/wrench", sim_ns, wrench_renderer, outputs, (t, *requested),
+                                     plant_wrench_message, t, requested, outputs)
+                log.publish_rendered("/plant/state", sim_ns + 10_000_000, state_renderer, outputs, (t, 0.1, 0.2, 0.3, 0),
+                                     plant_state_message, t, outputs, [0.1, 0.2, 0.3], 0)
+                while log.work():
+                    pass
+    with open(tmp_path / "fused.mcap", "rb") as f, open(tmp_path / "one by one.mcap", "rb") as g:
+        assert [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)] == [
+            (c.topic, m.log_time, m.data) for _, c, m in make_reader(g).iter_messages(log_time_order=False)]
+    assert fused.count(4) >= 35 and 0 in fused and 1 in fused  # all four; the first steps; the frame not whole

@@ -6,7 +6,8 @@ Why (issue 14, the fast-kernel loop): a lockstep step logs its two frames, their
 topic or two. In Python each message was a handler, a dict or a template, orjson, a record packed and
 appended, its mark: ~5-15 us a message where the loop runs (its caches cold). Here a frame's two
 records are one call (`frame_records`, which also checks the frame as `lean.unpacked` does) and a
-state's record another (`rendered_record`). What they write is checked, not assumed: each template's
+state's record another (`rendered_record`); a step's first messages, its two frames and its one or two
+state topics, are one call of those (`step_records`, `RunLog._write_step`). What they write is checked, not assumed: each template's
 first message is compared with the general path's encoding (`RunLog.publish_rendered`, `LeanCopies`),
 and tests/test_compiled_log.py holds the renderer and the records to it.
 
@@ -240,3 +241,40 @@ class Renderer:
 
 
 frame_records, rendered_record = _compile_records()
+
+
+def _compile_step():
+    """`step_records` (calls the two record writers above through this module's globals)."""
+    stamp = _stamp()
+    bytes_t, meta_t = _BYTES, _META
+
+    @numba.njit(types.int64(bytes_t, meta_t, meta_t, _FRAME, meta_t, _OPS, bytes_t, _FRAME, meta_t, _OPS, bytes_t,
+                            meta_t, _OPS, bytes_t, _VECTOR, _VECTOR, _OPS, bytes_t, _VECTOR, _VECTOR, meta_t),
+                cache=True, nogil=True)
+    def step_records(data, meta, marks, frame_a, a, ops_a, literals_a, frame_b, b, ops_b, literals_b, channels,
+                     ops_c, literals_c, main_c, extra_c, ops_d, literals_d, main_d, extra_d, times):
+        """A lockstep step's messages in their order, as its calls would write them one by one: frame a's
+        two (`frame_records` with a = msgid, size, extra, raw, copy), frame b's, the rendered message c
+        on channels[0] and, if ops_d is not empty, d on channels[1], at log times times[0:4], published
+        at times[4]. Returns how many of the four calls were written: the rest is the caller's, in order
+        (a frame not whole, a chunk without room)."""
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return 0
+        publish = times[4]
+        if frame_records(data, meta, marks, frame_a, a[0], a[1], a[2], a[3], a[4], ops_a, literals_a, times[0],
+                         publish) != WRITTEN:
+            return 0
+        if frame_records(data, meta, marks, frame_b, b[0], b[1], b[2], b[3], b[4], ops_b, literals_b, times[1],
+                         publish) != WRITTEN:
+            return 1
+        if not rendered_record(data, meta, marks, channels[0], ops_c, literals_c, main_c, extra_c, times[2], publish):
+            return 2
+        if ops_d.shape[0] and not rendered_record(data, meta, marks, channels[1], ops_d, literals_d, main_d, extra_d,
+                                                  times[3], publish):
+            return 3
+        return 4
+
+    return step_records
+
+
+step_records = _compile_step()

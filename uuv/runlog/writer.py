@@ -81,6 +81,19 @@ DIRECTIONS = ("in", "out")
 _OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
 
 
+class _NoRenderer:
+    """`_write_step`'s fourth message when a step has three: no ops."""
+    ops, literals = np.zeros((0, 3), dtype=np.int64), np.zeros(1, dtype=np.uint8)
+
+
+_NO_RENDERER, _EMPTY = _NoRenderer(), np.zeros(0)
+
+
+def _floats(extra):
+    """`publish_rendered`'s extra values as the compiled renderer reads them (a tuple is made an array)."""
+    return np.array(extra, dtype=float) if type(extra) is tuple else extra
+
+
 class RunLogError(RuntimeError):
     """The log cannot take more messages: it is closed, or its writer thread failed (the cause)."""
 
@@ -272,6 +285,8 @@ class RunLog:
         self._channels: dict[object, int] = {}
         self._live, self._live_channels, self._json_topics = None, {}, {}  # see attach_live
         self._frame_records: dict = {}  # (direction, message id): `_compiled_frame`'s
+        self._step_channels: dict = {}  # `_write_step`'s channels by (topic, topic or None)
+        self._step_times = np.zeros(5, dtype=np.int64)
         self.attach_live(live if live is not None else live_view.current_sink())
         self._next_static_tf = 0
         base = {"dialect": dialect, "mavlink_version": str(mavlink_version), "process": process,
@@ -508,6 +523,8 @@ class RunLog:
         records, failed = [], None
         self._records = records
         try:
+            if self._compiled is not None and len(batch) > 2 and (written := self._write_step(batch, wall_ns)):
+                batch = batch[written:]
             for handler, log_ns, payload in batch:
                 try:
                     handler(log_ns, wall_ns, payload)
@@ -609,7 +626,7 @@ class RunLog:
         if self._compiled is not None and len(frame) > 9 and (
                 (known := self._frame_records.get((direction, frame[7] | frame[8] << 8 | frame[9] << 16)))
                 or (known := self._compiled_frame(direction, frame))):
-            records, size = known  # the lockstep pair: both records in one compiled call
+            records, size, _ = known  # the lockstep pair: both records in one compiled call
             chunk = self._compiled_room(wall_ns)
             while (written := self._compiled.frame_records(chunk.data, chunk.meta, chunk.marks, frame, *records,
                                                            sim_ns, wall_ns)) == self._compiled.FULL:
@@ -626,6 +643,42 @@ class RunLog:
             cls, fields = copy
             self._add(self._mavlink_channel(direction, cls), sim_ns, wall_ns, encode_json(fields))
 
+    def _write_step(self, batch: list, wall_ns: int) -> int:
+        """A lockstep step's first messages -- its two frames, then one or two rendered messages (the
+        controller's /controller/state; the bridge's /plant/wrench and /plant/state) -- in one compiled call
+        (`compiled_log.step_records`) once each of them has its own compiled write; returns how many of the
+        batch's entries it wrote, in order (0: none). Why: one handler, one set of lookups and one chunk
+        check a step instead of one a message: the bridge's writing 53.9-82.8 -> 49.1-76.1 us a step
+        (`bench_step_log` replays, 4 rounds alternated in one process; the controller's not resolved)."""
+        first, second, (render_c, ns_c, state_c) = batch[0], batch[1], batch[2]
+        write, render = self._write_mavlink, self._render
+        if first[0] != write or second[0] != write or render_c != render or self._live is not None:
+            return 0
+        (_, ns_a, (direction_a, _, frame_a)), (_, ns_b, (direction_b, _, frame_b)) = first, second
+        a = self._frame_records.get((direction_a, frame_a[7] | frame_a[8] << 8 | frame_a[9] << 16)) if len(
+            frame_a) > 9 else None
+        b = self._frame_records.get((direction_b, frame_b[7] | frame_b[8] << 8 | frame_b[9] << 16)) if len(
+            frame_b) > 9 else None
+        if a is None or b is None or not state_c[1].checked:
+            return 0
+        d = batch[3] if len(batch) > 3 and batch[3][0] == render and batch[3][2][1].checked else None
+        topic_c, renderer_c, main_c, extra_c = state_c[:4]
+        topic_d, renderer_d, main_d, extra_d = d[2][:4] if d is not None else (None, _NO_RENDERER, _EMPTY, _EMPTY)
+        channels = self._step_channels.get((topic_c, topic_d))
+        if channels is None:
+            channels = self._step_channels[(topic_c, topic_d)] = np.array(
+                (self._json_channel(topic_c), 0 if d is None else self._json_channel(topic_d)), dtype=np.int64)
+        times = self._step_times
+        times[0], times[1], times[2], times[3], times[4] = ns_a, ns_b, ns_c, ns_c if d is None else d[1], wall_ns
+        chunk = self._compiled_room(wall_ns)
+        done = self._compiled.step_records(
+            chunk.data, chunk.meta, chunk.marks, frame_a, a[2], *a[0][5:], frame_b, b[2], *b[0][5:], channels,
+            renderer_c.ops, renderer_c.literals, main_c, _floats(extra_c), renderer_d.ops, renderer_d.literals, main_d,
+            _floats(extra_d), times)
+        if done:
+            self._compiled_written((0, 2, 4, 5, 6)[done])
+        return done if done < 3 or d is not None else 3
+
     def _compiled_frame(self, direction: str, frame: bytes) -> tuple | None:
         """(`compiled_log.frame_records`' arguments after the frame, the copy's size at most) for a lockstep
         frame's class and `direction` once its renderer is checked, then kept (`_frame_records`: one
@@ -635,9 +688,10 @@ class RunLog:
         if self._live is not None or self._lean_copies is None or not (copy := self._lean_copies.renderer(frame)):
             return None
         cls, renderer = copy
-        known = self._frame_records[(direction, cls.id)] = ((
-            cls.id, cls.unpacker.size, cls.crc_extra, self._channels[("raw", direction)],
-            self._mavlink_channel(direction, cls), renderer.ops, renderer.literals), renderer.size)
+        numbers = (cls.id, cls.unpacker.size, cls.crc_extra, self._channels[("raw", direction)],
+                   self._mavlink_channel(direction, cls))
+        known = self._frame_records[(direction, cls.id)] = ((*numbers, renderer.ops, renderer.literals), renderer.size,
+                                                             np.array(numbers, dtype=np.int64))  # `_write_step`'s
         return known
 
     def _copy(self, msg, frame: bytes, decoded: bool = False):
@@ -689,8 +743,7 @@ class RunLog:
 
     def _render(self, sim_ns, wall_ns, payload) -> None:
         topic, renderer, main, extra, build, args = payload
-        if type(extra) is tuple:
-            extra = np.array(extra, dtype=float)
+        extra = _floats(extra)
         if renderer.checked and self._compiled is not None and self._live is None:
             channel = self._json_channel(topic)
             chunk = self._compiled_room(wall_ns)
