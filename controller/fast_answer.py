@@ -181,32 +181,44 @@ def _compile():
     return answer
 
 
-@numba.njit(cache=True, nogil=True)
-def _framed(out, at, payload, size, message_id, crc_extra, seq, io, timestamp):
-    """payload[:size] framed into out[at:] as `lean.pack` frames it: MAVLink 2's trailing zeros dropped
-    (one byte kept), the header of the link's ids (io), the CRC, and on a signed link the signature
-    block under `timestamp` (out[:KEY_LEN] is the key). Returns the frame's end."""
-    signed = io[IO_SIGNED]
-    kept = size
-    while kept > 1 and payload[kept - 1] == 0:
-        kept -= 1
-    out[at], out[at + 1], out[at + 2], out[at + 3] = lean.MAGIC_V2, kept, SIGNED_FLAG if signed else 0, 0
-    out[at + 4], out[at + 5], out[at + 6] = seq, io[IO_SYSTEM], io[IO_COMPONENT]
-    out[at + 7], out[at + 8], out[at + 9] = message_id & 0xFF, (message_id >> 8) & 0xFF, message_id >> 16
-    for i in range(kept):
-        out[at + 10 + i] = payload[i]
-    end = at + 10 + kept
-    value = _crc(out, at + 1, end, crc_extra)
-    out[end], out[end + 1] = value & 0xFF, value >> 8
-    end += 2
-    if signed:
-        out[end] = io[IO_LINK_ID]
-        for i in range(6):
-            out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
-        end += 7
-        _signature(out[:KEY_LEN], out[at:], end - at, out, end)
-        end += 6
-    return end
+def _compile_framed():
+    """`_framed`, closed over `_stamp()` as its callers are: it calls `jit.signature`, and a cached
+    function keyed on this file alone would keep an old copy of that after jit.py changed."""
+    stamp = _stamp()
+
+    @numba.njit(cache=True, nogil=True)
+    def framed(out, at, payload, size, message_id, crc_extra, seq, io, timestamp):
+        """payload[:size] framed into out[at:] as `lean.pack` frames it: MAVLink 2's trailing zeros dropped
+        (one byte kept), the header of the link's ids (io), the CRC, and on a signed link the signature
+        block under `timestamp` (out[:KEY_LEN] is the key). Returns the frame's end."""
+        if stamp < 0:  # never: the stamp is in the cache's key only
+            return at
+        signed = io[IO_SIGNED]
+        kept = size
+        while kept > 1 and payload[kept - 1] == 0:
+            kept -= 1
+        out[at], out[at + 1], out[at + 2], out[at + 3] = lean.MAGIC_V2, kept, SIGNED_FLAG if signed else 0, 0
+        out[at + 4], out[at + 5], out[at + 6] = seq, io[IO_SYSTEM], io[IO_COMPONENT]
+        out[at + 7], out[at + 8], out[at + 9] = message_id & 0xFF, (message_id >> 8) & 0xFF, message_id >> 16
+        for i in range(kept):
+            out[at + 10 + i] = payload[i]
+        end = at + 10 + kept
+        value = _crc(out, at + 1, end, crc_extra)
+        out[end], out[end + 1] = value & 0xFF, value >> 8
+        end += 2
+        if signed:
+            out[end] = io[IO_LINK_ID]
+            for i in range(6):
+                out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
+            end += 7
+            _signature(out[:KEY_LEN], out[at:], end - at, out, end)
+            end += 6
+        return end
+
+    return framed
+
+
+_framed = _compile_framed()
 
 
 def _compile_report():
