@@ -624,8 +624,7 @@ class RunLog:
     def _write_mavlink(self, sim_ns, wall_ns, payload) -> None:
         direction, msg, frame = payload
         if self._compiled is not None and len(frame) > 9 and (
-                (known := self._frame_records.get((direction, frame[7] | frame[8] << 8 | frame[9] << 16)))
-                or (known := self._compiled_frame(direction, frame))):
+                (known := self._known_frame(direction, frame)) or (known := self._compiled_frame(direction, frame))):
             records, size, _ = known  # the lockstep pair: both records in one compiled call
             chunk = self._compiled_room(wall_ns)
             while (written := self._compiled.frame_records(chunk.data, chunk.meta, chunk.marks, frame, *records,
@@ -655,10 +654,8 @@ class RunLog:
         if first[0] != write or second[0] != write or render_c != render or self._live is not None:
             return 0
         (_, ns_a, (direction_a, _, frame_a)), (_, ns_b, (direction_b, _, frame_b)) = first, second
-        a = self._frame_records.get((direction_a, frame_a[7] | frame_a[8] << 8 | frame_a[9] << 16)) if len(
-            frame_a) > 9 else None
-        b = self._frame_records.get((direction_b, frame_b[7] | frame_b[8] << 8 | frame_b[9] << 16)) if len(
-            frame_b) > 9 else None
+        a = self._known_frame(direction_a, frame_a) if len(frame_a) > 9 else None
+        b = self._known_frame(direction_b, frame_b) if len(frame_b) > 9 else None
         if a is None or b is None or not state_c[1].checked:
             return 0
         d = batch[3] if len(batch) > 3 and batch[3][0] == render and batch[3][2][1].checked else None
@@ -678,6 +675,10 @@ class RunLog:
         if done:
             self._compiled_written((0, 2, 4, 5, 6)[done])
         return done if done < 3 or d is not None else 3
+
+    def _known_frame(self, direction: str, frame: bytes) -> tuple | None:
+        """`_compiled_frame`'s answer kept for the frame's (direction, message id), or None (frame[9] exists)."""
+        return self._frame_records.get((direction, frame[7] | frame[8] << 8 | frame[9] << 16))
 
     def _compiled_frame(self, direction: str, frame: bytes) -> tuple | None:
         """(`compiled_log.frame_records`' arguments after the frame, the copy's size at most) for a lockstep
