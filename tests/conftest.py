@@ -21,10 +21,6 @@ def built_fmu():
     return cached_fmu()
 
 
-def pytest_configure(config):
-    config.addinivalue_line("markers", "slow: long runs (many signals, long flights); deselect with -m 'not slow'")
-
-
 def pytest_collection_finish(session):
     """The slowest set-ups start in the background as soon as the suite knows it needs them (see
     `background`): the numba kernels, the cold fast-kernel run and the multi-platform FMUs. `cold_fast_run` and

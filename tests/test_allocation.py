@@ -175,6 +175,7 @@ def test_in_thruster_mode_the_law_sees_the_delivered_wrench_and_the_thruster_mar
 FAST = {"controller.kernel": "fast"}
 
 
+@pytest.mark.slow
 def test_the_fast_kernel_allocates_as_the_reference_does(tmp_path, capsys):
     """In process and in the sim profile the fast kernel allocates too (it was refused before): far
     off the path, saturated, the same commands, thrusts, margin and delivered wrench as the reference

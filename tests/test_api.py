@@ -4,11 +4,14 @@ package exports exactly what the README lists."""
 import re
 from pathlib import Path
 
+import pytest
+
 import uuv
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
+@pytest.mark.slow
 def test_the_readme_example_runs(built_fmu, capsys):
     section = README.read_text().split("## Python API", 1)[1]
     (code,) = re.findall(r"```python\n(.*?)```", section.split("\n## ", 1)[0], re.S)

@@ -68,6 +68,7 @@ def _floor(module: str) -> str:
     raise AssertionError(f"{module} belongs to no floor: add it to a floor in this test and in the README")
 
 
+@pytest.mark.slow
 def test_every_module_has_a_floor_and_imports_only_down_or_sideways():
     allowed = {"base": {"base"}, "bridge": {"base", "bridge"}, "controller": {"base", "controller"},
                "tool": {"base", "tool"}}
@@ -83,6 +84,7 @@ def test_every_module_has_a_floor_and_imports_only_down_or_sideways():
     assert not wrong, "\n".join(wrong)
 
 
+@pytest.mark.slow
 def test_no_module_level_import_cycles():
     graph = {}
     for path in _sources():
@@ -185,6 +187,7 @@ HEAVY = ("matplotlib", "dask", "distributed", "pyarrow", "scipy", "numba", "cont
          "uuv.analysis", "uuv.sweep.runner")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("process, url", [("bridge", "udpin:127.0.0.1:0"), ("controller", "udpout:127.0.0.1:9")])
 def test_a_process_that_flies_imports_nothing_it_does_not_fly_with(process, url, tmp_path):
     """Start-up (issue 14, part 3): `uuv bridge` / `uuv controller` as `uuv run` starts them (reference

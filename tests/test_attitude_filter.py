@@ -30,6 +30,7 @@ def _steady_state_sigma(scenario) -> float:
     return math.sqrt(prior * r / (prior + r))
 
 
+@pytest.mark.slow
 def test_a_constant_rate_rotation_with_a_known_gyro_bias():
     """The shipped AHRS (0.5 deg, 50 Hz, 20 ms late) and gyro (0.2 deg/s, 50 Hz, 20 ms late) on a body
     turning at a constant rate, the gyro off by a constant bias: the bias estimate converges to it, the

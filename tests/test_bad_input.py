@@ -35,6 +35,7 @@ SCENARIOS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_a_bad_scenario_is_one_line(tmp_path, capsys, name):
     text, culprit = SCENARIOS[name]
@@ -86,6 +87,7 @@ def test_a_corrupt_summary_is_one_line(tmp_path, capsys):
     _one_line(capsys, ["report", run, "--out", tmp_path / "report"], "summary.json")
 
 
+@pytest.mark.slow
 def test_a_run_ended_by_its_time_limit_says_so_and_fails(tmp_path):
     path = tmp_path / "limited.toml"
     path.write_text("[trajectory]\nkind = 'station_keeping'\n[run]\nduration = 1e9\ntime_limit = 0.5\n")
@@ -97,6 +99,7 @@ def test_a_run_ended_by_its_time_limit_says_so_and_fails(tmp_path):
     assert "note: the time limit (0.5 s) ended the run" in simulated.stdout
 
 
+@pytest.mark.slow
 def test_a_bridge_that_cannot_build_its_fmu_says_so_in_one_line(tmp_path):
     """No C compiler and no FMU in the cache (a fresh machine): the bridge's FMU build fails. That is
     the user's to fix (the message says how), so one line and exit 2, as `uuv simulate` says it; it was

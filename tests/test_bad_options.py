@@ -54,6 +54,7 @@ def test_a_bad_number_or_port_is_refused_in_one_line(tmp_path, capsys, monkeypat
     assert not list(tmp_path.iterdir())  # nothing started, nothing written
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", [REFUSED[0], REFUSED[1], REFUSED[5]], ids=["state-timeout", "command-timeout", "rate"])
 def test_the_real_command_stops_at_once(tmp_path, argv):
     result = subprocess.run(uuv(*argv), capture_output=True, text=True, timeout=30, cwd=tmp_path)
@@ -71,6 +72,7 @@ def test_the_live_options_name_what_they_need(capsys):
         assert capsys.readouterr().err.strip() == line
 
 
+@pytest.mark.slow
 def test_port_0_still_means_pick_one_and_announce_it(tmp_path):
     process = subprocess.Popen(uuv("bridge", "--scenario", "paper_bgf", "--mavlink", "udpin:127.0.0.1:0", "--log",
                                    tmp_path / "b.mcap", "--connect-timeout", "0.5"), stdout=subprocess.PIPE, text=True)

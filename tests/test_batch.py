@@ -57,6 +57,7 @@ def batched():
             p.close()
 
 
+@pytest.mark.slow
 def test_each_batched_run_is_the_run_flown_alone(batched):
     scenarios, runs = batched
     for scenario, run in zip(scenarios, runs):
@@ -166,6 +167,7 @@ SWEEP = {"sweep": {"scenario": "current_spiral_extended", "runs": 6, "seed": 3, 
                   {"key": "plant.max_step", "values": [1e-3, 1e-10]}]}  # the second: every run fails
 
 
+@pytest.mark.slow
 def test_a_sweep_table_is_the_same_batched_or_not(tmp_path, batched):
     """`batched` first: its loop compiled here, in the cache the two workers load (cold, each compiled it)."""
     from dask.distributed import Client

@@ -84,6 +84,7 @@ def _bits(values) -> np.ndarray:
     return np.asarray(values, dtype=np.float64).view(np.uint64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_the_compiled_answer_is_the_python_answer_and_the_general_path_bit_for_bit(name, signed):

@@ -138,6 +138,7 @@ def _same_logs_and_counts(tmp_path: Path, paths, signed: bool, reports: bool = T
         assert counted[path] == counted[first], path
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_the_fast_answer_logs_and_counts_what_the_general_path_does(tmp_path, signed):
     signing = _signing(tmp_path, signed)

@@ -43,6 +43,7 @@ OFFSET_ATTITUDE = [math.cos(math.radians(10)), *(math.sin(math.radians(10)) * np
     ("paper_bgf", {"plant.initial_position": [10.0, 0.8, 0.6],  # 1 m off the start, 20 deg about (1,-2,2)/3
                    "plant.initial_quaternion": quat_product(quat_yaw(math.pi / 2), OFFSET_ATTITUDE).tolist()}),
 ])
+@pytest.mark.slow
 def test_known_parameters_errors_decay_exponentially_from_1_m_and_20_deg(built_fmu, name, start):
     result = run(name, {"controller.law": "known", "run.duration": 20.0, **start})
     pos, att = position_error(result), result.attitude_error
@@ -216,6 +217,7 @@ def test_scaling_flies_the_whole_path_with_continuous_sigma_dot_and_sigma_ddot(s
     assert result.slowing.any() and not result.slowing.all()
 
 
+@pytest.mark.slow
 def test_a_sustained_impossible_demand_stops_the_reference(built_fmu):
     """A 2 m/s head current needs 540 N of thrust just to hold still, more than the 500 N the vehicle
     has: the reference slows to a stop and stays there, nothing goes backwards or becomes NaN."""
@@ -231,6 +233,7 @@ def test_a_sustained_impossible_demand_stops_the_reference(built_fmu):
 
 @pytest.mark.parametrize("name, attitude", [("station_keeping", "paper"), ("station_keeping", "sign_aware"),
                                             ("paper_bgf", "paper")])
+@pytest.mark.slow
 def test_a_start_with_negative_q_dot_qd_does_not_unwind(built_fmu, name, attitude):
     """q(0) is 10 deg off q_d(0) but of the opposite sign (heading written 360 deg further round)."""
     yaw_d = 0.0 if name == "station_keeping" else 90.0

@@ -53,6 +53,7 @@ def test_the_numeric_messages_are_most_of_the_dialect_and_include_the_lockstep_p
     assert len(NUMERIC) > 150
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compiled", [False, True], ids=["python", "compiled"])
 def test_a_frames_copy_is_the_general_paths_for_every_numeric_message(compiled):
     """The template of each class against `message_fields` of pymavlink's decode, the writer's general path;

@@ -29,6 +29,7 @@ def _u8(data: bytes) -> np.ndarray:
     return np.frombuffer(data, dtype=np.uint8)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compiled", [True, False], ids=["compiled", "python"])
 def test_the_signature_is_sha256s_first_six_bytes(compiled):
     """Every length across SHA-256's block boundaries (55/56 bytes: the length field's own block), keys of
@@ -54,6 +55,7 @@ def _frame(mav) -> bytes:
     return bytes(mavlink.MAVLink_hil_actuator_controls_message(10_000, [0.5] * 16, 1, 1).pack(mav))
 
 
+@pytest.mark.slow
 def test_a_pymavlink_frames_signature_is_the_compiled_one():
     frame = _frame(_sender())
     out = np.zeros(6, dtype=np.uint8)

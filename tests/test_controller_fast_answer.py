@@ -198,6 +198,7 @@ def _unsigned_part(frame: bytes) -> bytes:
     return frame[:-12] if len(frame) > 12 and frame[0] == 0xFD and frame[2] & mavlink.MAVLINK_IFLAG_SIGNED else frame
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, signed", [("paper_bgf", True), ("bluerov2_heavy", True), ("paper_bgf", False)])
 def test_the_fast_path_answers_counts_and_logs_as_the_general_path(tmp_path, monkeypatch, scenario, signed):
     """A wrench, eight thruster commands; signed, and unsigned."""
@@ -246,6 +247,7 @@ def test_the_fast_paths_command_is_pymavlinks_frame_signed(tmp_path, monkeypatch
     assert np.isfinite([mavlink.MAVLink(None).decode(bytearray(f)).controls[0] for f in commands]).all()
 
 
+@pytest.mark.slow
 def test_a_gain_that_fails_in_the_fast_path_is_handled_as_on_the_general_path(tmp_path, monkeypatch):
     """The kernel's gain check failing inside the compiled call (the step taken, P^-1 not positive
     definite): the same `handler_error` counts, the same error in the log, the same neutral end."""

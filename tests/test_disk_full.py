@@ -34,6 +34,7 @@ def run_disk(tmp_path):
     subprocess.run(["umount", str(tmp_path / "disk")], check=False)
 
 
+@pytest.mark.slow
 def test_a_full_disk_gives_one_line_valid_logs_and_exit_2(run_disk):
     out = run_disk / "run"
     result = subprocess.run(uuv("run", "paper_bgf", "--duration", "10", "--out", out), capture_output=True, text=True,
@@ -74,6 +75,7 @@ def _fill(disk):
             assert e.errno == errno.ENOSPC, e
 
 
+@pytest.mark.slow
 def test_a_disk_full_before_the_logs_start_leaves_no_empty_file(small_disk):
     _fill(small_disk)
     out = small_disk / "run"

@@ -235,6 +235,7 @@ def report(label, diff):
 FIRST_S = 20.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_fast_step_equals_the_reference_over_the_first_20_s_of_each_scenario(built_fmu, name, request):
     """Where the whole-run test of `name` is to run too, on its flight's first 20 s (the same steps bit for
@@ -368,6 +369,7 @@ def random_run(variant, steps=400, seed=1, synced=True):
             stack(fast_states, conditions, fast_allocations))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant", sorted(VARIANTS))
 def test_fast_step_equals_the_reference_on_random_inputs(variant):
     scenario, ref, fast_ = random_run(variant)
@@ -491,6 +493,7 @@ def exact_frobenius_of_inverse(A) -> float:
     return math.sqrt(float(sum(x * x for row in M for x in row[n:])))
 
 
+@pytest.mark.slow
 def test_gain_norm_difference_is_the_reference_eigenvalues_error(built_fmu):
     """On the reference's own P^-1 after 30 s of paper_bgf (||P||_F at k0, cond(P^-1) ~1e8): the kernel's
     Cholesky ||P||_F is within 1e-12 of the exact value, and closer to it than the eigenvalues'."""
@@ -516,6 +519,7 @@ def test_gain_norm_difference_is_the_reference_eigenvalues_error(built_fmu):
 
 # --- the closed loop --------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["paper_bgf", "current_spiral_extended", "bluerov2_heavy_scaling"])
 def test_the_fast_closed_loop_flies_the_reference_trajectory(built_fmu, name):
     """The fast kernel's own closed loop: its trajectory within 1e-9 m of the reference's, the same series."""
@@ -573,6 +577,7 @@ def test_a_rows_fields_read_at_once_are_its_fields_by_name_and_log_the_same_mess
 
 # --- the gain measured every k steps ([controller] gain_check_every) --------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kernel", ["reference", "fast"])
 def test_the_gain_measured_every_k_steps_bounds_P_at_every_step(built_fmu, kernel):
     """With ||P||_F measured every 10th step only, the carried value is an upper bound of the true

@@ -123,6 +123,7 @@ def _simulate(fmu, fmi_type, **kwargs):
                         input=_random_wrench_with_current(), start_values=START, output=OUTPUTS, **kwargs)
 
 
+@pytest.mark.slow
 def test_fmi3_co_simulation_equals_fmi2_over_a_minute_of_random_wrench_with_current(fmu3, built_fmu):
     cs2, cs3 = _simulate(built_fmu.unzipped, "CoSimulation"), _simulate(fmu3.unzipped, "CoSimulation")
     assert len(cs3) == len(cs2) == 6001
@@ -132,6 +133,7 @@ def test_fmi3_co_simulation_equals_fmi2_over_a_minute_of_random_wrench_with_curr
         assert np.max(np.abs(cs3[name] - cs2[name])) <= 1e-12, name
 
 
+@pytest.mark.slow
 def test_fmi3_model_exchange_agrees_with_its_co_simulation_and_with_fmi2(fmu3, built_fmu):
     me3 = _simulate(fmu3.unzipped, "ModelExchange", relative_tolerance=1e-9, record_events=False)
     me2 = _simulate(built_fmu.unzipped, "ModelExchange", relative_tolerance=1e-9, record_events=False)

@@ -264,6 +264,7 @@ def fmu_with_failing_malloc(built_fmu, tmp_path_factory):
     return tree
 
 
+@pytest.mark.slow
 def test_out_of_memory_is_reported_as_such_not_as_a_call_out_of_place(fmu_with_failing_malloc):
     slave = Logged(FMU2Slave, fmu_with_failing_malloc)
     try:

@@ -57,6 +57,7 @@ def test_fmpy_validate_finds_no_problems(fmu_file):
     assert subprocess.run([sys.executable, "-m", "fmpy.cli", "validate", str(fmu_file)]).returncode == 0
 
 
+@pytest.mark.slow
 def test_fmutool_check_reports_no_errors(fmu_file):
     fmutool = tool("fmutool")  # the test environment's (beside sys.executable), activated or not
     assert fmutool, "fmutool (fmu-manipulation-toolbox) is not installed: pip install -e '.[test]'"

@@ -43,6 +43,7 @@ def test_an_unknown_platform_is_one_line_naming_it_and_the_valid_ones(tmp_path, 
     assert not (tmp_path / "x.fmu").exists()
 
 
+@pytest.mark.slow
 def test_a_missing_cross_compiler_names_the_package_and_the_host_build_needs_none(tmp_path, monkeypatch, capsys):
     real_find_spec = build.importlib.util.find_spec
     monkeypatch.setattr(build.importlib.util, "find_spec",

@@ -42,6 +42,7 @@ def check_thrusters(run):
 
 @pytest.mark.parametrize("name, rms_position, rms_attitude", [
     ("bluerov2_heavy", 0.05, 0.05), ("bluerov2_heavy_station_keeping", 0.3, 0.2)])
+@pytest.mark.slow
 def test_the_heavy_flies_its_scenarios_with_bounded_truth_error(name, rms_position, rms_attitude):
     scenario, run = fly(name)
     summary = run.summary()
@@ -55,6 +56,7 @@ def test_the_heavy_flies_its_scenarios_with_bounded_truth_error(name, rms_positi
     assert run.margin.max() < 1.0  # these paths are within the Heavy's thrust
 
 
+@pytest.mark.slow
 def test_on_the_heavys_real_limits_the_scaler_slows_and_recovers():
     """Unscaled, the start asks the thrusters for more than they have (mu > 1); scaled, sigma_dot
     drops below 1 and comes back to 1. With the thrusters' 50-ms lag the demand still overshoots the
@@ -72,12 +74,14 @@ def test_on_the_heavys_real_limits_the_scaler_slows_and_recovers():
     check_thrusters(run)
 
 
+@pytest.mark.slow
 def test_without_the_lag_the_scaled_demand_stays_within_every_thrusters_limit():
     _, run = fly("bluerov2_heavy_scaling", {"plant.thruster_time_constant": 0.0})
     assert run.sigma_dot.min() < 0.9 and run.sigma_dot[-1] > 0.99
     assert run.margin.max() <= 1.0  # measured 0.83
 
 
+@pytest.mark.slow
 def test_over_mavlink_the_controller_process_sends_the_eight_thruster_commands(tmp_path):
     """`uuv controller` on the Heavy against a vehicle on a real UDP socket: its HIL_ACTUATOR_CONTROLS
     answer to an ODOMETRY carries in controls[0:8] the commands the in-process Controller computes

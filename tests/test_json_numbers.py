@@ -37,6 +37,7 @@ def neighbours(values: np.ndarray) -> np.ndarray:
     return np.concatenate([around, -around])
 
 
+@pytest.mark.slow
 def test_random_bit_patterns():
     """A million doubles uniform over the 64-bit patterns: every exponent, NaNs and infinities among them."""
     bits = np.random.default_rng(RNG_SEED).integers(0, 2 ** 64, 1_000_000, np.uint64, endpoint=False)
@@ -103,6 +104,7 @@ def _mixed(buf, ints, doubles):
     return at + 1
 
 
+@pytest.mark.slow
 def test_integers_and_doubles_from_another_compiled_function():
     """`write_int` on 0, +-1, the int64 extremes, powers of ten and their neighbours and random integers of
     every length, beside doubles, called from another njit function."""
@@ -131,6 +133,7 @@ def test_a_buffer_without_room_is_refused_not_overrun():
     assert not buf.any()
 
 
+@pytest.mark.slow
 def test_importing_the_module_does_not_import_numba():
     """numba stays optional (the `fast` extra): only the first use of a compiled name imports it."""
     code = ("import sys\nfrom uuv.runlog import json_numbers\nassert 'numba' not in sys.modules\n"

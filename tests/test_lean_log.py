@@ -168,6 +168,7 @@ def test_the_per_step_log_writes_the_general_paths_messages_byte_for_byte(tmp_pa
         assert "/plant/thrusters" in topics
 
 
+@pytest.mark.slow
 def test_pos_dot_d_is_rquats_product_within_a_few_ulps():
     """`/controller/state`'s pos_dot_d (`Rquat_times`, the rotation written out) against `Rquat(q) @ v`:
     rounding only, at most 8 ulps of the largest component (6 seen)."""

@@ -148,6 +148,7 @@ def _damaged(frame: bytes, rng: random.Random) -> bytes:
     return bytes(data)
 
 
+@pytest.mark.slow
 def test_decode_is_pymavlinks_for_good_and_damaged_frames():
     outcomes = Counter()
     for seed in SEEDS:

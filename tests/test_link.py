@@ -274,6 +274,7 @@ def _drain(link) -> int:
     return handled() - before
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SO_RXQ_OVFL is Linux's")
 def test_datagrams_the_kernel_dropped_are_counted_exactly():
     """A queue that cannot hold what is sent: the kernel drops the rest, and says how many. Every

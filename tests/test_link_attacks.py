@@ -186,6 +186,7 @@ def test_uuv_run_cannot_be_hijacked_by_forged_datagrams(tmp_path, clean, flags, 
         assert who["counters"]["reattached"] == 0 and who["outcome"] == "complete"
 
 
+@pytest.mark.slow
 def test_uuv_run_hands_its_fresh_key_over_without_a_trace_in_the_logs(tmp_path):
     key = os.urandom(32)
     result = launch(load_scenario("paper_bgf"), tmp_path, duration=0.5, signing_key=key)
@@ -310,6 +311,7 @@ def test_the_emulated_ardusub_reattaches_unsigned_only_after_its_failsafe_and_a_
     assert any(e.startswith("run contested") for e in events), events
 
 
+@pytest.mark.slow
 def test_every_link_reachable_beyond_loopback_without_signing_warns(tmp_path):
     for who, url in (("controller", "udpin:0.0.0.0:0"), ("bridge", "tcpin:0.0.0.0:0")):
         result = subprocess.run(uuv(who, "--scenario", "paper_bgf", "--mavlink", url, "--log", tmp_path / f"{who}.mcap",
@@ -376,6 +378,7 @@ def test_a_bridge_killed_mid_run_refuses_after_restart_every_frame_it_had_accept
 
 # -- keys --------------------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["device", "fifo", "large"])
 def test_a_key_file_that_is_not_small_and_regular_is_refused_in_one_line(tmp_path, kind):
     if kind == "device":

@@ -60,6 +60,7 @@ def _wrench(i: int) -> bytes:
     return orjson.dumps({"time": i * 0.01, "requested": [float(i)] * 6, "applied": [float(i)] * 6})
 
 
+@pytest.mark.slow
 def test_forwarded_messages_reach_a_viewer_with_their_log_time_and_bytes(hub):
     viewer = _viewer(hub, keep=True)
     assert viewer.server_info["op"] == "serverInfo"
@@ -145,6 +146,7 @@ def test_decoded_mavlink_comes_from_the_bridge_only_and_raw_frames_not_at_all():
     assert all(live.carried(t, p) for t in TOPICS for p in ("bridge", "controller"))
 
 
+@pytest.mark.slow
 def test_a_mavlink_channel_gets_the_logs_schema(hub):
     viewer = _viewer(hub, keep=True)
     hub.publish("/mavlink/out/ODOMETRY", 5, b'{"time_usec": 0}')
@@ -155,6 +157,7 @@ def test_a_mavlink_channel_gets_the_logs_schema(hub):
     viewer.close()
 
 
+@pytest.mark.slow
 def test_datagrams_that_are_not_ours_are_refused_and_counted(hub):
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     header = live.HEADER.pack(b"UL", live.VERSION, 0, 1, 0, 0, 0, 1, 1)
@@ -169,6 +172,7 @@ def test_datagrams_that_are_not_ours_are_refused_and_counted(hub):
     assert hub.counts()["messages"] == 1
 
 
+@pytest.mark.slow
 def test_sequence_gaps_count_as_lost(hub):
     """Sequence numbers count records: a datagram of 3 records at 1 makes the next one 4."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -194,6 +198,7 @@ def test_a_forwarder_without_a_hub_drops_and_counts_and_never_raises():
     assert forwarder.counts()["live_dropped"] > 0
 
 
+@pytest.mark.slow
 def test_a_viewer_that_sends_garbage_gets_refusals_and_the_server_goes_on(hub):
     with _raw(hub.url) as ws:
         assert json.loads(ws.recv(timeout=10))["op"] == "serverInfo"
@@ -217,6 +222,7 @@ def test_a_viewer_that_sends_garbage_gets_refusals_and_the_server_goes_on(hub):
     viewer.close()
 
 
+@pytest.mark.slow
 def test_the_older_subprotocol_is_refused_by_the_sdk_not_crashed_on(hub):
     with pytest.raises(Exception, match="400"):
         connect(hub.url, subprotocols=["foxglove.websocket.v1"], open_timeout=10)
@@ -300,6 +306,7 @@ def test_exposure_warning_only_beyond_loopback():
     assert "beyond loopback" in live.exposure_warning("0.0.0.0")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", [["run", "station_keeping"], ["bridge", "--scenario", "station_keeping"]])
 def test_a_port_in_use_is_one_line_naming_it_exit_2(tmp_path, command):
     taken = socket.socket()
@@ -316,6 +323,7 @@ def test_a_port_in_use_is_one_line_naming_it_exit_2(tmp_path, command):
     taken.close()
 
 
+@pytest.mark.slow
 def test_live_host_beyond_loopback_warns(tmp_path):
     """Listening on all addresses (a test on this machine's loopback all the same) warns first."""
     process = subprocess.Popen([sys.executable, "-m", "uuv", "bridge", "--scenario", "station_keeping", "--log",

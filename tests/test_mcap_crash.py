@@ -92,6 +92,7 @@ def test_a_crash_before_the_first_chunk_keeps_the_channel_list(tmp_path):
     assert {c.schema_name for c in run.channels.values()} >= {TOPICS["/plant/state"].schema_name, "foxglove.Log"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum, code", [(signal.SIGTERM, 128 + signal.SIGTERM), (signal.SIGINT, -signal.SIGINT)])
 def test_sigterm_and_sigint_finish_the_file_with_every_message(tmp_path, signum, code):
     path = tmp_path / "bridge.mcap"

@@ -270,6 +270,7 @@ def _json_like(rng, size: int) -> bytes:
     (1, [0, 3, 900], 97), (700, [0, 3, 900], 97), (1 << 20, [0, 3, 900], 97),
     # chunks of several lz4 blocks, closed by size and by flush: the split close's frames and CRCs
     (256 * 1024, [0, 50, 400, 1500, 5000], 450), (256 * 1024, [100, 70_000, 200_000], 7), (96 * 1024, [1500], 10**9)])
+@pytest.mark.slow
 def test_the_packed_message_append_writes_mcaps_own_bytes(chunk_size, sizes, flush_every):
     """`mcap_append.appender` against mcap's `Writer.add_message`: the same messages (channels first
     seen mid-chunk, log times out of order and repeated, empty and long payloads, chunks closed by

@@ -63,6 +63,7 @@ def _steady_turn(scenario, true, seconds=300.0):
     return nav, np.array(velocity_error)
 
 
+@pytest.mark.slow
 def test_the_filter_recovers_the_nominal_models_error_in_closed_form():
     scenario, true = _scenario(bias=True)
     nav, _ = _steady_turn(scenario, true)
@@ -72,6 +73,7 @@ def test_the_filter_recovers_the_nominal_models_error_in_closed_form():
     np.testing.assert_allclose(nav.current, 0.0, atol=1e-3)  # still water: the error is not taken for a current
 
 
+@pytest.mark.slow
 def test_the_bias_frees_the_velocity_estimate_of_the_models_error():
     """Without b the filter's v follows its wrong model between fixes (biased by cm/s); with b it is the truth."""
     errors = {}
@@ -83,6 +85,7 @@ def test_the_bias_frees_the_velocity_estimate_of_the_models_error():
     assert errors[True] < 0.01 * errors[False], errors
 
 
+@pytest.mark.slow
 def test_an_exact_model_leaves_the_bias_at_zero():
     scenario, true = _scenario(bias=True, factor=1.0)
     nav, error = _steady_turn(scenario, true)
@@ -90,6 +93,7 @@ def test_an_exact_model_leaves_the_bias_at_zero():
     assert np.abs(error[len(error) // 2:]).max() < 1e-4
 
 
+@pytest.mark.slow
 def test_off_the_filter_has_its_nine_states_and_ignores_the_bias_keys():
     """The default: no b, and its noise and initial sigma change no bit of the filter."""
     runs = []
@@ -104,6 +108,7 @@ def test_off_the_filter_has_its_nine_states_and_ignores_the_bias_keys():
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_the_fast_kernel_carries_the_bias_as_the_reference_does():
     """Both kernels fed the same noisy measurements with the filter's model x0.8 (b large): the filter's
     12 states and P step by step to 1e-12 of their scale, each kernel on its own from the start."""

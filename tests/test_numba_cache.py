@@ -14,6 +14,7 @@ pytest.importorskip("numba")
 PROBE = "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("numba_first", [True, False])
 def test_cached_code_goes_to_the_projects_cache_whoever_imported_numba_first(tmp_path, numba_first):
     (tmp_path / "probe.py").write_text(PROBE)

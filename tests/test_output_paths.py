@@ -29,6 +29,7 @@ def _refused(capsys, argv, *words):
     return err
 
 
+@pytest.mark.slow
 def test_no_command_writes_over_an_input(run_dir, capsys):
     before = _digests(run_dir)
     for argv in (["export", run_dir, "--tlog", run_dir / "bridge.mcap"],

@@ -101,6 +101,7 @@ class _Config:
         self.__dict__.update(kw)
 
 
+@pytest.mark.slow
 def test_the_current_is_a_seeded_gauss_markov_process_with_the_stationary_sigma_asked():
     config = _Config(sigma=(0.1, 0.05, 0.0), time_constant=5.0, seed=3)
     series = []
@@ -131,6 +132,7 @@ def test_a_sensor_samples_holds_and_delivers_late():
     assert seen[30:50] == [20.0] * 20 and seen[50:70] == [40.0] * 20
 
 
+@pytest.mark.slow
 def test_sensor_noise_and_bias_have_the_sizes_asked_and_leave_other_sensors_alone():
     quat, nu, pos = np.array([1.0, 0, 0, 0]), np.zeros(6), np.zeros(3)
     noisy = _suite(sigma=0.05)
@@ -159,6 +161,7 @@ def test_the_metric_projection_is_the_argmin_and_never_moves_away_from_a_point_i
         assert (x - inside) @ G @ (x - inside) <= (u - inside) @ G @ (u - inside) * (1 + 1e-9)
 
 
+@pytest.mark.slow
 def test_the_restoring_columns_are_the_plants_g():
     """The known law with the restoring columns flies the heavy, bottom-weighted plant as it flies the
     neutral one (g cancelled exactly); without them it cannot."""

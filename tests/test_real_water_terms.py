@@ -56,6 +56,7 @@ def test_the_disturbance_columns_are_the_earth_axes_seen_from_the_body(restoring
             assert np.linalg.matrix_rank(np.column_stack((extra(q)[:, 0], d_D))) == 1
 
 
+@pytest.mark.slow
 def test_bgf_with_the_disturbance_estimate_finds_the_plants_net_weight():
     """The plant's one constant earth-fixed force is W - B, down (NED +D), with z_GB = 0 no moment; the
     disturbance estimate without restoring columns is d = [0, 0, W - B]. The 18 parameters start at

@@ -29,6 +29,7 @@ def _check_interrupted(out, code):
         assert_finalised(out / f"{who}.mcap")
 
 
+@pytest.mark.slow
 def test_sigterm_to_uuv_run_is_forwarded_and_the_run_summarised(tmp_path):
     out = tmp_path / "run"
     run = start_run(out)
@@ -43,6 +44,7 @@ def test_sigterm_to_uuv_run_is_forwarded_and_the_run_summarised(tmp_path):
     assert merged["steps"] > 100  # the tracking figures of the part flown
 
 
+@pytest.mark.slow
 def test_children_die_with_a_killed_uuv_run(tmp_path):
     out = tmp_path / "run"
     run = start_run(out)
@@ -67,6 +69,7 @@ def _sigint_the_group(out, delay):
     return run.returncode, stdout, stderr
 
 
+@pytest.mark.slow
 def test_a_ctrl_c_to_the_process_group_gives_both_summaries_and_exit_130(tmp_path):
     code, stdout, stderr = _sigint_the_group(tmp_path / "run", None)
     assert code == 130, stdout + stderr

@@ -182,6 +182,7 @@ def pulses(k: int) -> list[int]:
     return pwm_from_output(BLUEROV2_HEAVY.ardusub_motor_outputs(demand)) + [1500] * 8
 
 
+@pytest.mark.slow
 def test_lockstep_replies_are_the_plants_state_and_the_log_holds_the_exchange(bridge):
     sitl, truth, frames = StandIn(bridge.port), Truth(), 600
     sent = []
@@ -216,6 +217,7 @@ def test_lockstep_replies_are_the_plants_state_and_the_log_holds_the_exchange(br
     assert [r.message["frame_count"] for r in replies] == list(range(frames))
 
 
+@pytest.mark.slow
 def test_the_32_channel_packet_flies_the_same(bridge):
     sitl, truth = StandIn(bridge.port), Truth()
     try:
@@ -229,6 +231,7 @@ def test_the_32_channel_packet_flies_the_same(bridge):
     assert bridge.finish()["messages_received"] == {"servo_32": 20}
 
 
+@pytest.mark.slow
 def test_lost_and_repeated_frames_step_once_each_and_are_counted(bridge):
     """A gap steps once (SITL advances no time on a frame it got an extra reply for); a repeated
     frame (SITL's re-send when our reply was lost) gets the same bytes back without a second step."""
@@ -255,6 +258,7 @@ def test_lost_and_repeated_frames_step_once_each_and_are_counted(bridge):
     assert verdicts[10:] == ["lost", "duplicate", "duplicate", "duplicate", "stepped"]
 
 
+@pytest.mark.slow
 def test_a_restarted_sitl_resets_the_vehicle(bridge):
     """frame_count back to 0 from a new socket (a new SITL process), and again from the same one: the
     plant starts over from its initial state at time 0, each time counted; the log's time runs on."""
@@ -280,6 +284,7 @@ def test_a_restarted_sitl_resets_the_vehicle(bridge):
     assert times == sorted(times) and times[-1] == pytest.approx(81 / 1200)
 
 
+@pytest.mark.slow
 def test_malformed_packets_are_counted_and_never_answered_or_fatal(bridge):
     """Garbage of every kind, a flood of it, stale frames and a second sender: each refused by reason,
     no reply to any of them (the next reply is the next good frame's), and the loop goes on."""
@@ -319,6 +324,7 @@ def test_malformed_packets_are_counted_and_never_answered_or_fatal(bridge):
     assert servo[4].message["size"] == 65000 and len(servo[4].message["bytes"]) == 512
 
 
+@pytest.mark.slow
 def test_pulses_out_of_range_are_clamped_and_counted(bridge):
     sitl, truth = StandIn(bridge.port), Truth()
     try:
@@ -335,12 +341,14 @@ def test_pulses_out_of_range_are_clamped_and_counted(bridge):
     (["--realtime"], "ArduPilot SITL paces the physics"),
     (["--mavlink", "tcp:127.0.0.1:9002"], "listens for ArduPilot's servo packets on UDP"),
 ])
+@pytest.mark.slow
 def test_options_that_do_not_apply_are_user_errors(tmp_path, extra, message):
     result = subprocess.run([sys.executable, "-m", "uuv", "bridge", "--profile", "sitl-json", "--scenario", SCENARIO,
                              "--log", tmp_path / "b.mcap", *extra], capture_output=True, text=True, timeout=60)
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
 
 
+@pytest.mark.slow
 def test_without_sitl_the_bridge_gives_up_after_the_connect_timeout(tmp_path):
     b = Bridge(tmp_path, "--connect-timeout", "0.5")
     try:
@@ -370,6 +378,7 @@ def test_lockstep_throughput_with_the_stand_in(tmp_path, capsys):
     assert summary["counters"]["frames"] == THROUGHPUT_FRAMES
 
 
+@pytest.mark.slow
 def test_each_frame_steps_by_its_own_frame_rate(bridge):
     """SITL's frame_rate may change (SIM_RATE_HZ, or its own rounding of 1/step): each frame is one step
     of 1/frame_rate, timestamps are their sum, and changes are counted."""
@@ -384,6 +393,7 @@ def test_each_frame_steps_by_its_own_frame_rate(bridge):
     assert bridge.finish()["counters"]["frame_rate_changes"] == 3
 
 
+@pytest.mark.slow
 def test_the_scenarios_time_limit_ends_the_run(tmp_path):
     text = Path(load_scenario(SCENARIO).source).read_text().replace("[run]\n", "[run]\ntime_limit = 0.01\n", 1)
     (tmp_path / "short.toml").write_text(text)
@@ -438,6 +448,7 @@ def heavy_scenario(tmp_path, time_constant: str) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_without_lag_the_logged_thrusts_and_wrench_are_B_T_of_the_pulses(tmp_path):
     """thruster_time_constant = 0: each step's thrusts are T(c) of its pulses and the applied wrench
     B T(c) -- mixed demands, full scale both ways, the deadband's edges, no pulse and wild pulses."""
@@ -468,6 +479,7 @@ def test_without_lag_the_logged_thrusts_and_wrench_are_B_T_of_the_pulses(tmp_pat
     assert np.max(np.abs([t.message["thrust"] for t in thrusters])) == pytest.approx(T200_FORWARD)
 
 
+@pytest.mark.slow
 def test_with_the_lag_the_thrusts_follow_its_closed_form(bridge):
     """station_keeping (a wrench-mode file) flies the default lag, 0.05 s: held pulses from rest give
     f(t) = T(c) (1 - exp(-t / 0.05)), and after a change at t1, T(c') + (f(t1) - T(c')) exp(-(t - t1) / 0.05)

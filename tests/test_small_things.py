@@ -21,6 +21,7 @@ def spiral_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_uuv_run_shows_progress_on_a_terminal_only(tmp_path):
     primary, secondary = pty.openpty()
     run = subprocess.Popen(uuv("run", "station_keeping", "--duration", "3", "--out", tmp_path / "tty"),
@@ -49,6 +50,7 @@ def test_uuv_run_shows_progress_on_a_terminal_only(tmp_path):
     assert "flying" not in (tmp_path / "s.json").read_text()
 
 
+@pytest.mark.slow
 def test_a_report_piped_into_head_is_still_written(spiral_run):
     run_dir = spiral_run
     report = subprocess.Popen(uuv("report", run_dir), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -83,6 +85,7 @@ def test_legends_list_only_what_is_drawn_and_the_reference_is_on_top(spiral_run)
     assert "bound k0" in legends["gain"]  # a BGF run draws its bound
 
 
+@pytest.mark.slow
 def test_the_animation_keeps_its_axis_labels_inside_the_frame(spiral_run, tmp_path):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
@@ -169,6 +172,7 @@ INTERRUPTED = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("where", INTERRUPTED)
 def test_a_ctrl_c_past_the_import_is_one_line_and_exit_130(where):
     patch, line = INTERRUPTED[where]

@@ -71,6 +71,7 @@ def reference(sweep_file, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_one_row_per_run_failures_included(reference, sweep_file):
     table = ResultsTable(reference).read()
     sweep = load_sweep(sweep_file)
@@ -91,12 +92,14 @@ def test_one_row_per_run_failures_included(reference, sweep_file):
             assert row["max_position_error_m"] > 2.0  # its metrics are kept all the same
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_table(reference, sweep_file, client, tmp_path):
     result = run_sweep(load_sweep(sweep_file), tmp_path, client=client, progress=False)
     assert result["workers"] == 2 and result["tasks"] == 8
     assert _compared(tmp_path).equals(_compared(reference))
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_sweep_is_survived(reference, sweep_file, client, tmp_path):
     killed = []
 
@@ -141,6 +144,7 @@ def test_a_killed_sweep_resumes_to_the_same_table(reference, sweep_file, tmp_pat
     assert _compared(out).equals(_compared(reference))
 
 
+@pytest.mark.slow
 def test_report_of_a_sweep_folder(reference):
     from uuv.cli.main import main
     assert main(["report", str(reference)]) == 0
@@ -185,6 +189,7 @@ def test_cosim_runs_each_fly_two_processes_with_their_own_logs(client, tmp_path)
         assert row["truth_rms_position_error_m"] == pytest.approx(alone["truth_rms_position_error_m"], abs=1e-6)
 
 
+@pytest.mark.slow
 def test_a_running_scheduler_by_address(reference, sweep_file, client, tmp_path):
     """--scheduler ADDRESS: the same code against a scheduler that was already running."""
     from uuv.cli.main import main

@@ -33,6 +33,7 @@ def _compare(name, overrides=None):
     assert running["steps"] > 1000
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", shipped_scenarios())
 def test_running_figures_equal_the_whole_run_figures_exactly(built_fmu, name):
     _compare(name, {"run.duration": 12.0})
