@@ -232,18 +232,19 @@ class CompiledAnswer(FastAnswer):
                             *self._outputs)
         if code == NOT_MINE:
             return None
+        sent = False
         try:
             if code != FRAMED:
                 self._failed(code, mark)
             plant.time += v.dt  # as `Plant.step`
             self.transport.write(self.frame)
-            v._state_sent = time.monotonic()
+            v._state_sent, sent = time.monotonic(), True
         finally:  # the command's stream recorded after the send (covered before it), also if the plant failed
             if signing is not None:
                 signing.accept_compiled(stream, mav, io, IO_SIGN)
-            self.read(data, received)
+            self.read(data, received, logged=sent)
         lean.advance(mav, self.n)
-        return self.answered(self.requested.tolist(), self.frame)
+        return self.answered(self.requested.tolist(), self.frame, data)
 
     def _failed(self, code: int, mark: int):
         """What the Python answer raises where the compiled call stopped: the plant's `PlantError` (its

@@ -84,36 +84,37 @@ class FastAnswer:
             return None
         if self.signing is not None and self.signing.check(data) is not None:
             return None  # refused: the general path refuses it again (a refusal changes nothing) and counts it
-        received = time.monotonic()
+        received, sent = time.monotonic(), False
         try:
             requested = [c * s for c, s in zip(controls, self.full_scale)]
             v._drive(requested)
             v.plant.step(v.dt)
             self.transport.write(self.state.pack(wire.usec((v.k + 1) * v.dt),
                                                  v.plant.outputs[STATE_VALUES].tolist()))
-            v._state_sent = time.monotonic()
+            v._state_sent, sent = time.monotonic(), True
         finally:
-            self.read(data, received)
-        return self.answered(requested, self.state.frame)
+            self.read(data, received, logged=sent)
+        return self.answered(requested, self.state.frame, data)
 
-    def read(self, data: bytes, received: float) -> None:
+    def read(self, data: bytes, received: float, logged: bool = False) -> None:
         """What the general path had done on reading the command `data` (at `received`, wall): also if
-        the plant failed."""
+        the plant failed. `logged`: the answer went out, and `answered` logs the command with it."""
         v = self.vehicle
         self.link.last_receive_wall = received
-        self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data)
+        self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data, log=not logged)
         sent, retries = v._waiting
         v._last_command_wall = received
         v._accepted(v.t_usec, received, sent, retries)
 
-    def answered(self, requested: list, frame) -> str:
+    def answered(self, requested: list, frame, command: bytes) -> str:
         """After the next state's `frame` is sent: the step under `requested` done, the frame counted,
-        the state logged (ANSWERED)."""
+        both frames and the state logged (ANSWERED)."""
         v = self.vehicle
         v._answered = True
+        command_ns = v.sim_ns()  # the command's log time, as the general path logs it: before the step
         v._stepped(requested)  # the step is k + 1's from here on: the state's log entries are stamped with it
-        self.link.count_out(ODOMETRY.msgname, frame)
-        v._log_state()
+        self.link.count_out(ODOMETRY.msgname, frame, log=False)
+        v._log_state((command, command_ns, bytes(frame)))
         return ANSWERED
 
 
