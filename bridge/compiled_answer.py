@@ -17,11 +17,11 @@ path, as with the Python answer. A failing FMU call (status > fmi2Warning) raise
 `Plant` raises for it, with the plant's `time` where `Plant.step` leaves it, so the run ends as it
 does today. Only runs whose scenario flies `[controller] kernel = "fast"` come here: numba is then
 installed and wanted, and the default runs never import it (`uuv run`'s start-up). The FMU's C entry
-points are called by address (`Plant.c_step`) through `_c_call`: an address is a number, so the
-cached function does not depend on where this process loaded the FMU.
+points are called by address (`Plant.c_step`) through `uuv.core.native.c_call`, as the batched runner calls them.
 """
 
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -31,8 +31,10 @@ from . import fast_answer
 from .fast_answer import _MODE_AT, COMMAND, COMMAND_PAYLOAD, ODOMETRY, FastAnswer
 
 numba = jit.load_numba()  # the controller's kernel's cache and error
-from llvmlite import ir  # numba's, there once numba is
-from numba.core import types
+from numba.core import types  # noqa: E402 -- numba is loaded (its cache set up) by the line above
+
+from uuv.core import native
+from uuv.core.native import c_call
 
 KEY_LEN = 32  # the frame buffer starts with the signing key: SHA-256(key + frame) is then one call
 FRAMED, NOT_MINE, FMU_FAILED, TOO_LARGE = 0, 1, 2, 3  # what the compiled call returns; TOO_LARGE: a
@@ -48,22 +50,6 @@ N_IO = IO_SIGN + jit.SIGN_SLOTS  # IO_SIGN: the signing's slots (`jit.SIGN_*`)
 # --- fio (float64) ----------------------------------------------------------------------------------------
 F_FULL_SCALE, F_LIMIT, F_TIME, F_DT = 0, 6, 7, 8
 N_F = 9
-
-
-@numba.extending.intrinsic
-def _c_call(typingctx, address, a, b, c, d):
-    """The C function at `address` called with (a, b, c, d): int64 for a pointer or a size (the x86-64
-    and AArch64 ABIs pass them alike), float64 for a double, int32 for an int; returns its int status."""
-    arguments = (a, b, c, d)
-    if not all(isinstance(t, (types.Integer, types.Float)) for t in arguments):
-        return None
-
-    def codegen(context, builder, signature, args):
-        lowered = [context.get_value_type(t) for t in signature.args[1:]]
-        function = builder.inttoptr(args[0], ir.FunctionType(ir.IntType(32), lowered).as_pointer())
-        return builder.sext(builder.call(function, args[1:]), ir.IntType(64))
-
-    return types.int64(address, *arguments), codegen
 
 
 _crc = numba.njit(cache=True, nogil=True)(jit.crc)
@@ -95,8 +81,8 @@ def _control(frame, i):
 
 def _compile(signed_flag: int, state_length: int):
     """The compiled answer; only plain numbers are closed over (the cache's key pickles them), the stamp
-    of `jit.crc`'s file among them: a change there compiles the answer again."""
-    stamp = jit.stamp()
+    of `jit.crc`'s and `c_call`'s files among them: a change there compiles the answer again."""
+    stamp = jit.stamp(Path(native.__file__))
     command_id, command_extra = COMMAND.id, COMMAND.crc_extra
     odometry_extra, magic, armed = ODOMETRY.crc_extra, lean.MAGIC_V2, fast_answer.ARMED
     payload_length, mode_at, signature_len = COMMAND_PAYLOAD, _MODE_AT, lean.SIGNATURE_LEN
@@ -138,21 +124,21 @@ def _compile(signed_flag: int, state_length: int):
         for i in range(6):
             tau[i] = _control(frame, i) * fio[F_FULL_SCALE + i]
         component = io[IO_COMPONENT]
-        status = _c_call(io[IO_SET_REAL], component, vr_tau.ctypes.data, 6, tau.ctypes.data)
+        status = c_call(io[IO_SET_REAL], component, vr_tau.ctypes.data, 6, tau.ctypes.data)
         if status > FMI_WARNING:
             io[IO_CALL], io[IO_STATUS] = SET_WRENCH, status
             return FMU_FAILED
         if io[IO_VARYING]:
             current[:] = ocean
-            status = _c_call(io[IO_SET_REAL], component, vr_current.ctypes.data, 3, current.ctypes.data)
+            status = c_call(io[IO_SET_REAL], component, vr_current.ctypes.data, 3, current.ctypes.data)
             if status > FMI_WARNING:
                 io[IO_CALL], io[IO_STATUS] = SET_CURRENT, status
                 return FMU_FAILED
-        status = _c_call(io[IO_DO_STEP], component, fio[F_TIME], fio[F_DT], np.int32(1))
+        status = c_call(io[IO_DO_STEP], component, fio[F_TIME], fio[F_DT], np.int32(1))
         if status > FMI_WARNING:
             io[IO_CALL], io[IO_STATUS] = DO_STEP, status
             return FMU_FAILED
-        status = _c_call(io[IO_GET_REAL], component, vr_out.ctypes.data, vr_out.shape[0], outputs.ctypes.data)
+        status = c_call(io[IO_GET_REAL], component, vr_out.ctypes.data, vr_out.shape[0], outputs.ctypes.data)
         if status > FMI_WARNING:
             io[IO_CALL], io[IO_STATUS] = GET_OUTPUTS, status
             return FMU_FAILED

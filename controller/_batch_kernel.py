@@ -17,6 +17,7 @@ from .fast import A_COMMAND, I_ALLOCATE, O_SIGMA, O_TAU_APP, OK, _numba
 
 numba = _numba()
 jit = numba.njit(cache=True, error_model="numpy")
+from uuv.core.native import c_call  # noqa: E402 -- numba is loaded (its cache set up) by the line above
 
 RUNNING, FINISHED, CONTROL_FAILED, PLANT_FAILED = 0, 1, 2, 3  # a run's status
 SET_WRENCH, SET_CURRENT, DO_STEP, GET_OUTPUTS = 0, 1, 2, 3  # which FMU call failed
@@ -146,22 +147,22 @@ def _fly_run(r, steps, k0, set_real, do_step, get_real, fmu, vr_tau, vr_current,
                 tau[j] = min(max(allocation[j, A_COMMAND], -1.0), 1.0)
         else:
             tau[:] = row[O_TAU_APP:O_TAU_APP + 6]
-        s = set_real(fmu, vr_tau.ctypes.data, tau.shape[0], tau.ctypes.data)
+        s = c_call(set_real, fmu, vr_tau.ctypes.data, tau.shape[0], tau.ctypes.data)
         if s > FMI_WARNING:
             status[r], code[r] = PLANT_FAILED, 8 * SET_WRENCH + s
             return
         if varying:
             current_in[:] = current[r]
-            s = set_real(fmu, vr_current.ctypes.data, 3, current_in.ctypes.data)
+            s = c_call(set_real, fmu, vr_current.ctypes.data, 3, current_in.ctypes.data)
             if s > FMI_WARNING:
                 status[r], code[r] = PLANT_FAILED, 8 * SET_CURRENT + s
                 return
-        s = do_step(fmu, fmu_time[r], dt, 1)
+        s = c_call(do_step, fmu, fmu_time[r], dt, np.int32(1))
         if s > FMI_WARNING:
             status[r], code[r] = PLANT_FAILED, 8 * DO_STEP + s
             return
         fmu_time[r] += dt
-        s = get_real(fmu, vr_out.ctypes.data, vr_out.shape[0], out.ctypes.data)
+        s = c_call(get_real, fmu, vr_out.ctypes.data, vr_out.shape[0], out.ctypes.data)
         if s > FMI_WARNING:
             status[r], code[r] = PLANT_FAILED, 8 * GET_OUTPUTS + s
             return

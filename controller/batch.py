@@ -3,7 +3,7 @@
 Each run is what `closed_loop.simulate` flies with `kernel = "fast"` -- the same sensors, current,
 control step and FMU, in the same order, so the same bits -- but the step of every run is taken in
 one compiled loop (`_batch_kernel.fly_chunk`): the fast kernel called from compiled code, the FMU's
-fmi2SetReal / fmi2DoStep / fmi2GetReal called by address (`Plant.c_step`), the sensors and the current
+fmi2SetReal / fmi2DoStep / fmi2GetReal called by address (`Plant.c_step`, `uuv.core.native.c_call`), the sensors and the current
 transliterated. Python comes back once per chunk of steps to draw the random numbers (the models' own
 numpy generators, in their order). The loop writes each run's rows, truth and allocation straight
 into arrays that hold its whole run (a scaled run's grow when it outlasts its duration): keeping
@@ -17,7 +17,6 @@ loop writes the thrusters' commands (clamped to -1..1 as `Plant.set_thrust_comma
 allocation is kept as `simulate` keeps it (`closed_loop.THRUSTER_SERIES`).
 """
 
-import ctypes
 import time
 
 import numpy as np
@@ -39,9 +38,6 @@ from .fast import (
 from .node import Controller
 
 CHUNK = 500  # steps between the loop's returns to Python: 5 s at dt = 10 ms
-FUNCTIONS = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
-_SET_REAL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t)
-_DO_STEP = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.c_size_t, ctypes.c_double, ctypes.c_double, ctypes.c_int)
 
 
 class BatchError(UserError):
@@ -133,7 +129,7 @@ def _fly(scenarios, controllers, plants, chunk: int) -> list:
     held = np.zeros((R, 13))
     ring = np.zeros((R, 1 + int(latency.max()), 13))
     vr_current, vr_out = raw[0].vr_current, raw[0].vr_out
-    functions = (_SET_REAL(set_real), _DO_STEP(do_step), _SET_REAL(get_real))
+    functions = (set_real, do_step, get_real)  # addresses: `uuv.core.native.c_call`
 
     flown = np.zeros(R, dtype=np.int64)
     marks = [0] * R
