@@ -35,12 +35,11 @@ def _bridge(scenario, path: Path, commands: list[bytes]) -> tuple[float, float]:
 
     def log_step(command, answered):
         msg, requested, frame = answered
-        vehicle.link.count_in("HIL_ACTUATOR_CONTROLS", vehicle.peer, command[4], frame=command, log=False)
+        vehicle.link.count_in("HIL_ACTUATOR_CONTROLS", vehicle.peer, command[4], frame=command)
         vehicle._accepted(msg.time_usec, 0.0, 0.0, 0)
-        command_ns = vehicle.sim_ns()
         vehicle._stepped(requested)
-        vehicle.link.count_out("ODOMETRY", frame, log=False)
-        vehicle._log_state((command, command_ns, bytes(frame)))
+        vehicle.link.count_out("ODOMETRY", frame)
+        vehicle._log_state()
 
     with plant_from_scenario(scenario, instance_name="bench") as vehicle.plant:
         return step_log_bench.timed(vehicle, commands, answer, log_step)

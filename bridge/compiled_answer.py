@@ -218,19 +218,18 @@ class CompiledAnswer(FastAnswer):
                             *self._outputs)
         if code == NOT_MINE:
             return None
-        sent = False
         try:
             if code != FRAMED:
                 self._failed(code, mark)
             plant.time += v.dt  # as `Plant.step`
             self.transport.write(self.frame)
-            v._state_sent, sent = time.monotonic(), True
+            v._state_sent = time.monotonic()
         finally:  # the command's stream recorded after the send (covered before it), also if the plant failed
             if signing is not None:
                 signing.accept_compiled(stream, mav, io, IO_SIGN)
-            self.read(data, received, logged=sent)
+            self.read(data, received)
         lean.advance(mav, self.n)
-        return self.answered(self.requested.tolist(), self.frame, data)
+        return self.answered(self.requested.tolist(), self.frame)
 
     def _failed(self, code: int, mark: int):
         """What the Python answer raises where the compiled call stopped: the plant's `PlantError` (its

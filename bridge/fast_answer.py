@@ -84,37 +84,36 @@ class FastAnswer:
             return None
         if self.signing is not None and self.signing.check(data) is not None:
             return None  # refused: the general path refuses it again (a refusal changes nothing) and counts it
-        received, sent = time.monotonic(), False
+        received = time.monotonic()
         try:
             requested = [c * s for c, s in zip(controls, self.full_scale)]
             v._drive(requested)
             v.plant.step(v.dt)
             self.transport.write(self.state.pack(wire.usec((v.k + 1) * v.dt),
                                                  v.plant.outputs[STATE_VALUES].tolist()))
-            v._state_sent, sent = time.monotonic(), True
+            v._state_sent = time.monotonic()
         finally:
-            self.read(data, received, logged=sent)
-        return self.answered(requested, self.state.frame, data)
+            self.read(data, received)
+        return self.answered(requested, self.state.frame)
 
-    def read(self, data: bytes, received: float, logged: bool = False) -> None:
+    def read(self, data: bytes, received: float) -> None:
         """What the general path had done on reading the command `data` (at `received`, wall): also if
-        the plant failed. `logged`: the answer went out, and `answered` logs the command with it."""
+        the plant failed."""
         v = self.vehicle
         self.link.last_receive_wall = received
-        self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data, log=not logged)
+        self.link.count_in(COMMAND.msgname, v.peer, data[4], frame=data)
         sent, retries = v._waiting
         v._last_command_wall = received
         v._accepted(v.t_usec, received, sent, retries)
 
-    def answered(self, requested: list, frame, command: bytes) -> str:
+    def answered(self, requested: list, frame) -> str:
         """After the next state's `frame` is sent: the step under `requested` done, the frame counted,
-        both frames and the state logged (ANSWERED)."""
+        the state logged (ANSWERED)."""
         v = self.vehicle
         v._answered = True
-        command_ns = v.sim_ns()  # the command's log time, as the general path logs it: before the step
         v._stepped(requested)  # the step is k + 1's from here on: the state's log entries are stamped with it
-        self.link.count_out(ODOMETRY.msgname, frame, log=False)
-        v._log_state((command, command_ns, bytes(frame)))
+        self.link.count_out(ODOMETRY.msgname, frame)
+        v._log_state()
         return ANSWERED
 
 

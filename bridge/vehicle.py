@@ -301,35 +301,23 @@ class SimVehicle(LinkedProcess):
         self._log_state()
         return sent
 
-    def _log_state(self, step: tuple | None = None) -> None:
-        """What goes with this step's state once it is sent: its logs, the counters, the heartbeat.
-        `step`: a fast answer's (the command's frame, its log time, the state's frame), counted and not
-        yet logged: logged with the step's /plant/wrench and /plant/state (`_log_lockstep`)."""
+    def _log_state(self) -> None:
+        """What goes with this step's state once it is sent: its logs, the counters, the heartbeat."""
         out = self.plant.outputs
         sim_ns = self.sim_ns()
-        renderers = self._log_renderers()
-        if step is not None and (renderers is None or self._wrench_log is None or not self.sensors.perfect):
-            self.log.mavlink("in", None, step[1], step[0])  # not the lockstep case: the frames one by one
-            self.log.mavlink("out", None, sim_ns, step[2])
-            step = None
         if not self.sensors.perfect:
             self.log.publish("/sensors/measured", {"time": self.k * self.dt, "pos": self.measured[0],
                                                    "quat": self.measured[1], "nu": self.measured[2],
                                                    "fresh": list(self.sensors.fresh)}, sim_ns)
         outputs = out.copy()  # one copy of the outputs now, the messages built from it while waiting
+        if self._wrench_log is not None:  # the last step's, logged after the new state is out
+            self._publish_wrench(outputs)
         t, current, error_code = self.k * self.dt, self.current, self.plant.error_code
-        if step is not None:
-            self._log_lockstep(*step, sim_ns, self._wrench_message(outputs, renderers),
-                               ("/plant/state", sim_ns, renderers[0], outputs, (t, *current, error_code),
-                                plant_state_message, t, outputs, current, error_code))
+        if (renderers := self._log_renderers()) is not None:
+            self.log.publish_rendered("/plant/state", sim_ns, renderers[0], outputs, (t, *current, error_code),
+                                      plant_state_message, t, outputs, current, error_code)
         else:
-            if self._wrench_log is not None:  # the last step's, logged after the new state is out
-                self._publish_wrench(outputs)
-            if renderers is not None:
-                self.log.publish_rendered("/plant/state", sim_ns, renderers[0], outputs, (t, *current, error_code),
-                                          plant_state_message, t, outputs, current, error_code)
-            else:
-                self.log.publish_built("/plant/state", sim_ns, plant_state_message, t, outputs, current, error_code)
+            self.log.publish_built("/plant/state", sim_ns, plant_state_message, t, outputs, current, error_code)
         if sim_ns >= self._next_pose_ns:  # the 3D view needs no more than the wire's rate
             self.log.vehicle_pose(sim_ns, out[OUT_POS], out[OUT_QUAT])
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
@@ -340,20 +328,14 @@ class SimVehicle(LinkedProcess):
 
     def _publish_wrench(self, outputs: np.ndarray) -> None:
         """The last step's /plant/wrench (`outputs`: a copy of the FMU's outputs after it)."""
-        renderers = self._log_renderers()
-        if renderers is not None:
-            self.log.publish_rendered(*self._wrench_message(outputs, renderers))
-            return
         k, requested = self._wrench_log
-        self._wrench_log, t = None, k * self.dt
-        self.log.publish_built("/plant/wrench", wire.usec(t) * 1000, plant_wrench_message, t, requested, outputs)
-
-    def _wrench_message(self, outputs: np.ndarray, renderers) -> tuple:
-        """The last step's /plant/wrench as `publish_rendered`'s arguments (a compiled log), taken from `_wrench_log`."""
-        k, requested = self._wrench_log
-        self._wrench_log, t = None, k * self.dt
-        return ("/plant/wrench", wire.usec(t) * 1000, renderers[1], outputs, (t, *requested), plant_wrench_message, t,
-                requested, outputs)
+        self._wrench_log = None
+        sim_ns, t = wire.usec(k * self.dt) * 1000, k * self.dt
+        if (renderers := self._log_renderers()) is not None:
+            self.log.publish_rendered("/plant/wrench", sim_ns, renderers[1], outputs, (t, *requested),
+                                      plant_wrench_message, t, requested, outputs)
+        else:
+            self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
 
     def _compiled_log(self) -> bool:
         """With the compiled answer: the path that compiles with numba anyway (the general path and the

@@ -31,11 +31,10 @@ def _controller(scenario, path: Path, states: list[bytes]) -> tuple[float, float
 
     def log_step(state, answered):
         t_usec, command = answered
-        state_ns = process.sim_ns()
-        process.link.count_in("ODOMETRY", process.peer, state[4], frame=state, log=False)
+        process.link.count_in("ODOMETRY", process.peer, state[4], frame=state)
         process.t_usec = t_usec
-        process.link.count_out("HIL_ACTUATOR_CONTROLS", command, log=False)
-        fast.logged(t_usec, (state, state_ns, bytes(command)))
+        process.link.count_out("HIL_ACTUATOR_CONTROLS", command)
+        fast.logged(t_usec)
 
     return step_log_bench.timed(process, states, answer, log_step)
 

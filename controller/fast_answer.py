@@ -363,8 +363,7 @@ class FastAnswer:
         if signing is not None:
             signing.accept_compiled(stream, mav, io, IO_SIGN)
         link.last_receive_wall = received
-        link.count_in("ODOMETRY", process.peer, data[4], frame=data, log=code != ANSWERED)
-        received_ns = process.sim_ns()  # the state's log time: the last step's, as on the general path
+        link.count_in("ODOMETRY", process.peer, data[4], frame=data)  # logged at the last step's time, as there
         t_usec = int(io[IO_TIME_USEC])
         process.t_usec = t_usec
         if code == KERNEL_FAILED:
@@ -377,19 +376,18 @@ class FastAnswer:
         lean.advance(mav, len(frame))
         kept = frame[1]
         process._last_command = lean.Outgoing(CONTROLS, frame[10:10 + kept] + bytes(CONTROLS_SIZE - kept))
-        link.count_out(CONTROLS.msgname, frame, log=False)
+        link.count_out(CONTROLS.msgname, frame)
         process.last_command_wall = sent
-        self.logged(t_usec, (data, received_ns, frame))
+        self.logged(t_usec)
         process.compute_s.append(sent - received)
         process.state_wall.append(received)
         return STATE
 
-    def logged(self, t_usec: int, frames: tuple) -> None:
-        """After the command's `sendto`: the step's log -- `frames`, the state's frame, its log time and
-        the command's, counted and not logged yet, logged with /controller/state -- and, when due, the
-        reference report (`ControllerProcess._logged_step`'s, the report compiled)."""
+    def logged(self, t_usec: int) -> None:
+        """After the command's `sendto`: the step's log and, when due, the reference report
+        (`ControllerProcess._logged_step`'s, the report compiled)."""
         step = self.controller.last_step()
-        self.process._log_state(step, frames)
+        self.process._log_state(step)
         if t_usec >= self.process._next_report_usec:
             self.report(t_usec, step)
 

@@ -363,23 +363,16 @@ class ControllerProcess(LinkedProcess):
         path = [trajectory.sample(end * i / (SCENE_POINTS - 1)).pos for i in range(SCENE_POINTS)]
         self.log.scene(0, np.array(path))
 
-    def _log_state(self, s, frames: tuple | None = None) -> None:
+    def _log_state(self, s) -> None:
         """One step's `/controller/state` (and `/controller/navigation`), built by the log when it writes
         (`state_message`: off the loop, while it waits), the reference pose at 25 Hz, and the tracking
         figures. `s`: the step's ControllerState, or the fast kernel's row read by name; either is new
-        each step, so the log can keep it unchanged until it writes. `frames`: the fast path's (state
-        frame, its log time, command frame), counted and not logged yet: logged first (`_log_lockstep`)."""
+        each step, so the log can keep it unchanged until it writes."""
         sim_ns = self.sim_ns()
         if self.log.compiled and type(s) is RowState:
-            state = ("/controller/state", sim_ns, self._state_renderer(s), s.row, NO_EXTRA, state_message, s)
-            if frames is not None:
-                self._log_lockstep(*frames, sim_ns, state)
-            else:
-                self.log.publish_rendered(*state)
+            self.log.publish_rendered("/controller/state", sim_ns, self._state_renderer(s), s.row, NO_EXTRA,
+                                      state_message, s)
         else:
-            if frames is not None:  # not the lockstep case: the frames one by one
-                self.log.mavlink("in", None, frames[1], frames[0])
-                self.log.mavlink("out", None, sim_ns, frames[2])
             self.log.publish_built("/controller/state", sim_ns, state_message, s)
         if self.controller.navigation is not None:  # raw against filtered (README "Real water")
             self.log.publish_built("/controller/navigation", sim_ns, navigation_message, s)

@@ -46,7 +46,7 @@ class Vehicle(SimpleNamespace):
     ocean; the step's own methods are SimVehicle's, the calls around them recorded in `calls`."""
 
     t_usec = SimVehicle.t_usec
-    _drive, _stepped, _accepted, sim_ns = SimVehicle._drive, SimVehicle._stepped, SimVehicle._accepted, SimVehicle.sim_ns
+    _drive, _stepped, _accepted = SimVehicle._drive, SimVehicle._stepped, SimVehicle._accepted
 
 
 def _vehicle(scenario, signed: bool, sent: list, calls: list) -> Vehicle:
@@ -58,17 +58,15 @@ def _vehicle(scenario, signed: bool, sent: list, calls: list) -> Vehicle:
     transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5),
                                 write=lambda frame: sent.append(bytes(frame)))
     link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
-                           count_in=lambda kind, source, seq, frame, log=True: calls.append(("in", kind, seq, bytes(frame),
-                                                                                               log)),
-                           count_out=lambda kind, frame, log=True: calls.append(("out", kind, bytes(frame), log)),
+                           count_in=lambda kind, source, seq, frame: calls.append(("in", kind, seq, bytes(frame))),
+                           count_out=lambda kind, frame: calls.append(("out", kind, bytes(frame))),
                            last_receive_wall=None)
     v = Vehicle(link=link, signing=signing, peer=(wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT),
                 full_scale=np.array(scenario.full_scale), k=0, dt=scenario.run.dt, _waiting=(0.0, 0),
                 _answered=False, plant=plant_from_scenario(scenario), ocean=current_from(scenario), thrusters=False,
                 stats=Stats(), _applied_usec=-1, _wrench_log=None, _last_command_wall=None, _state_sent=None)
     v.current = v.ocean.value.tolist()
-    v._log_state = lambda step=None: calls.append(("logged", v.k, v.plant.outputs.copy(), list(v.current), v._wrench_log,
-                                                   step))
+    v._log_state = lambda: calls.append(("logged", v.k, v.plant.outputs.copy(), list(v.current), v._wrench_log))
     return v
 
 
@@ -141,13 +139,11 @@ def test_the_compiled_answer_is_the_python_answer_and_the_general_path_bit_for_b
             assert mine[1] == theirs[1] and mine[3] == theirs[3]
             assert np.array_equal(_bits(mine[2]), _bits(theirs[2]))
             assert mine[4][0] == theirs[4][0] and np.array_equal(_bits(mine[4][1]), _bits(theirs[4][1]))
-            assert mine[5] == theirs[5]  # the step's frames, counted unlogged, to its log (`_log_lockstep`)
         else:
-            assert mine == theirs and mine[-1] is False
+            assert mine == theirs
     logged = [c for c in compiled.calls if c[0] == "logged"]
-    for k, (mine, theirs) in enumerate(zip(logged, outputs)):
+    for mine, theirs in zip(logged, outputs):
         assert np.array_equal(_bits(mine[2]), _bits(theirs))
-        assert mine[5] == (commands[k], wire.usec(k * scenario.run.dt) * 1000, compiled.sent[k])
     assert compiled.v.plant.time == python.v.plant.time == plant.time
     assert (compiled.v.k, compiled.v._applied_usec) == (python.v.k, python.v._applied_usec) == (STEPS, commands and
                                                                                             wire.usec((STEPS - 1) * 0.01))

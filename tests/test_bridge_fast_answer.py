@@ -32,8 +32,8 @@ from bridge import vehicle
 answered, path = [], sys.argv.pop(1)
 if path.endswith("+fail"):  # the FMU's doStep fails at step 50's command, whoever steps it
     path, log_state = path[:-5], vehicle.SimVehicle._log_state
-    def failing(self, step=None):
-        log_state(self, step)
+    def failing(self):
+        log_state(self)
         if self.k == 50:
             self.plant.time += 1.0  # "fmi2DoStep: currentCommunicationPoint = 1.5 but the FMU is at t = 0.5"
     vehicle.SimVehicle._log_state = failing
@@ -185,7 +185,7 @@ def _vehicle(signing, frames: list):
     transport = SimpleNamespace(last_sender=("127.0.0.1", 5), peer=("127.0.0.1", 5), write=frames.append)
     link = SimpleNamespace(mav=mav, transport=transport, from_peer=lambda address: address == transport.peer,
                            count_in=lambda *a, **k: frames.append(("count", *a)),
-                           count_out=lambda kind, frame, log=True: frames.append(("count_out", kind)), last_receive_wall=None)
+                           count_out=lambda kind, frame: frames.append(("count_out", kind)), last_receive_wall=None)
     outputs = np.zeros(36)
     outputs[3] = 1.0
     v = SimpleNamespace(link=link, signing=signing, peer=(wire.CONTROLLER_SYSTEM, wire.CONTROLLER_COMPONENT),
@@ -195,8 +195,7 @@ def _vehicle(signing, frames: list):
     v._drive = lambda wrench: frames.append(("drive", wrench))
     v._accepted = lambda *a: frames.append(("accepted", *a[:1]))
     v._stepped = lambda wrench: frames.append(("stepped",))
-    v._log_state = lambda step=None: frames.append(("logged",))
-    v.sim_ns = lambda: v.t_usec * 1000
+    v._log_state = lambda: frames.append(("logged",))
     return v
 
 

@@ -302,11 +302,6 @@ def test_a_steps_messages_written_in_one_call_are_the_file_their_calls_make_one_
     compiled call a step (`RunLog._write_step`) or message by message, the same messages in the same
     order; the first step (renderers not yet checked) and a step whose state frame is not whole (its
     raw record only) are written message by message from where the call stopped."""
-    _bridge_steps_fused_and_one_by_one(tmp_path, monkeypatch)
-
-
-def _bridge_steps_fused_and_one_by_one(tmp_path, monkeypatch):
-    """The test above; its steps (commands, states, values) and the one-by-one file."""
     _compiled()
     rng = np.random.default_rng(23)
     commands = _frames(mavlink.MAVLink_hil_actuator_controls_message, rng, 40)
@@ -339,43 +334,3 @@ def _bridge_steps_fused_and_one_by_one(tmp_path, monkeypatch):
         assert [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)] == [
             (c.topic, m.log_time, m.data) for _, c, m in make_reader(g).iter_messages(log_time_order=False)]
     assert fused.count(4) >= 35 and 0 in fused and 1 in fused  # all four; the first steps; the frame not whole
-    return commands, states, values, tmp_path / "one by one.mcap"
-
-
-def test_a_step_logged_at_once_is_the_file_its_messages_make_one_by_one(tmp_path, monkeypatch):
-    """`RunLog.lockstep` (the fast answers' log of a step after the send): the bridge's steps of the test
-    above written at once make the file their messages make one by one. It declines, logging nothing,
-    while a renderer or a frame's copy is unchecked (the first two steps) or a message is queued before
-    the step's (a /log line, every seventh step); a step whose state frame is not whole is written from where the call stopped."""
-    commands, states, values, one_by_one = _bridge_steps_fused_and_one_by_one(tmp_path, monkeypatch)
-    monkeypatch.undo()
-    state_renderer, wrench_renderer = _renderer(plant_state_template()), _renderer(plant_wrench_template())
-    taken, path = [], tmp_path / "at once.mcap"
-    with RunLog(path, "bridge", background="idle", compiled=True) as log:
-        for k, (command, state, (outputs, requested)) in enumerate(zip(commands, states, values)):
-            sim_ns, t = k * 10_000_000, k * 0.01
-            if k % 7 == 5:
-                log.text(sim_ns, "info", f"step {k}")  # queued before the step: it must be written first
-            wrench = ("/plant/wrench", sim_ns, wrench_renderer, outputs, (t, *requested), plant_wrench_message, t,
-                      requested, outputs)
-            plant = ("/plant/state", sim_ns + 10_000_000, state_renderer, outputs, (t, 0.1, 0.2, 0.3, 0),
-                     plant_state_message, t, outputs, [0.1, 0.2, 0.3], 0)
-            taken.append(log.lockstep(command, sim_ns, state, sim_ns + 10_000_000, wrench, plant))
-            if not taken[-1]:
-                log.mavlink("in", None, sim_ns, command)
-                log.mavlink("out", None, sim_ns + 10_000_000, state)
-                log.publish_rendered(*wrench)
-                log.publish_rendered(*plant)
-            while log.work():
-                pass
-    def messages(p, texts):
-        with open(p, "rb") as f:
-            return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages(log_time_order=False)
-                    if texts or c.topic != "/log"]
-    at_once = messages(path, True)
-    assert [m for m in at_once if m[0] != "/log"] == messages(one_by_one, False)
-    lines = [i for i, m in enumerate(at_once) if m[0] == "/log" and b"step " in m[2]]
-    assert len(lines) == 5 and all(at_once[i + 1][0] == "/mavlink/raw" for i in lines)  # each before its step's
-    # the first two steps: the renderers' and the frame copies' first messages are checked on the general path
-    assert [k for k, took in enumerate(taken) if not took] == [0, 1] + [k for k in range(40) if k % 7 == 5]
-    assert taken[17]  # the step whose state frame is not whole: written from where the call stopped

@@ -255,22 +255,6 @@ class LinkedProcess:
             sys.stderr.write(f"\r\x1b[K{line}")
             sys.stderr.flush()
 
-    def _log_lockstep(self, received: bytes, received_ns: int, sent: bytes, sent_ns: int, c: tuple,
-                      d: tuple | None = None) -> None:
-        """A fast path's step after its `sendto`: the frame it answered and its answer (counted with
-        `log=False`), then its rendered message(s) `c` (and `d`: `publish_rendered`'s arguments), to the
-        log in that order -- written at once when nothing is queued before them (`RunLog.lockstep`), else
-        queued one by one as the frame hook and `publish_rendered` queue them -- then a stop point."""
-        log = self.log
-        if not log.lockstep(received, received_ns, sent, sent_ns, c, d):
-            log.mavlink("in", None, received_ns, received)
-            log.mavlink("out", None, sent_ns, sent)
-            log.publish_rendered(*c)
-            if d is not None:
-                log.publish_rendered(*d)
-        if self._working:
-            raise_if_interrupted()
-
     def _frame_hook(self):
         """The link's frame hook: the frame to the log (queued, not written), then a stop point."""
         log_frame = self.log.frame_hook(self.sim_ns)

@@ -490,12 +490,11 @@ class Link:
         self.count_out(message.get_type(), frame, logged)
         return frame
 
-    def count_out(self, kind: str, frame: bytes, message=None, log: bool = True) -> None:
+    def count_out(self, kind: str, frame: bytes, message=None) -> None:
         """A frame of type `kind` sent: counted, and handed to `on_frame` (`message` None: the log
-        decodes its copy off the loop; `log` False: not handed, the caller logs it). `send`'s, and the
-        fast paths' after their `sendto`."""
+        decodes its copy off the loop). `send`'s, and the controller's fast path's after its `sendto`."""
         self.sent[kind] += 1
-        if self.on_frame and log:
+        if self.on_frame:
             self.on_frame("out", frame, message)
 
     def receive(self, timeout: float = 0.0, answer: Callable[[bytes], object] | None = None) -> list:
@@ -628,11 +627,11 @@ class Link:
                       stranger, message=message)
 
     def count_in(self, kind: str, source: tuple, seq: int, stranger: bool = False, frame: bytes | None = None,
-                 message=None, log: bool = True) -> None:
+                 message=None) -> None:
         """A frame of type `kind` received and passed: counted, its sequence number followed (the
         peer's), and handed to `on_frame` (`frame` None: `message`'s bytes; `message` None: the log
-        decodes its copy off the loop, as for a frame sent; `log` False: not handed, the caller logs
-        it). The general path's, and the fast paths' after their `sendto`."""
+        decodes its copy off the loop, as for a frame sent). The general path's, and the controller's
+        fast path's after its `sendto`."""
         self.received[kind] += 1
         if not stranger:
             last = self._last_seq.get(source)
@@ -642,7 +641,7 @@ class Link:
                 if ahead > 1:
                     self.sequence_gaps += ahead - 1
                 self._last_seq[source] = seq
-        if self.on_frame and log:
+        if self.on_frame:
             if stranger:
                 if self._strangers_logged >= STRANGER_LOG_LIMIT:
                     self.unlogged += 1

@@ -642,39 +642,10 @@ class RunLog:
             cls, fields = copy
             self._add(self._mavlink_channel(direction, cls), sim_ns, wall_ns, encode_json(fields))
 
-    def lockstep(self, received: bytes, received_ns: int, sent: bytes, sent_ns: int, c: tuple, d: tuple | None = None) -> bool:
-        """A lockstep step's first messages -- the frame it received, the frame it sent (`mavlink`'s "in"
-        and "out", at their log times), then one or two rendered messages `c` and `d` (`publish_rendered`'s
-        arguments as a tuple: topic, sim_ns, renderer, main, extra, build, *args) -- written now, in this
-        order, when nothing is queued before them (idle mode; both frames' and both renderers' compiled
-        writes checked; no live view): True. False: nothing is logged, and the caller logs them one by
-        one. Why: the same compiled call as `_write_step`'s without the queue between (three or four puts,
-        a batch, its handlers): a step's log work 69.4-72.1 -> 67.5-69.0 us (controller) and 78.6-81.8 ->
-        69.4-75.8 us (bridge), `bench_step_log`'s best of 5, three rounds alternated. Small: what is
-        left is the compiled writing itself and the chunks' compression (README)."""
-        if not self._queuing or self._batch or self._queue or self._compiled is None or self._live is not None:
-            return False
-        a, b = self._known_frame("in", received), self._known_frame("out", sent)
-        if a is None or b is None or not c[2].checked or (d is not None and not d[2].checked):
-            return False
-        wall_ns = time.time_ns()
-        messages = [(self._write_mavlink, received_ns, ("in", None, received)),
-                    (self._write_mavlink, sent_ns, ("out", None, sent)), (self._render, c[1], (c[0], *c[2:5], c[5], c[6:]))]
-        if d is not None:
-            messages.append((self._render, d[1], (d[0], *d[2:5], d[5], d[6:])))
-        try:
-            done = self._step_records(received, received_ns, a, sent, sent_ns, b, c, d, wall_ns)
-            for handler, sim_ns, payload in messages[done:]:  # where the call stopped (a chunk without room)
-                handler(sim_ns, wall_ns, payload)
-        except OSError as e:
-            self._write_failed(e)
-            self._raise_write_error()
-        return True
-
     def _write_step(self, batch: list, wall_ns: int) -> int:
         """A lockstep step's first messages -- its two frames, then one or two rendered messages (the
         controller's /controller/state; the bridge's /plant/wrench and /plant/state) -- in one compiled call
-        (`_step_records`) once each of them has its own compiled write; returns how many of the
+        (`compiled_log.step_records`) once each of them has its own compiled write; returns how many of the
         batch's entries it wrote, in order (0: none). Why: one handler, one set of lookups and one chunk
         check a step instead of one a message: the bridge's writing 53.9-82.8 -> 49.1-76.1 us a step
         (`bench_step_log` replays, 4 rounds alternated in one process; the controller's not resolved)."""
@@ -688,21 +659,14 @@ class RunLog:
         if a is None or b is None or not state_c[1].checked:
             return 0
         d = batch[3] if len(batch) > 3 and batch[3][0] == render and batch[3][2][1].checked else None
-        done = self._step_records(frame_a, ns_a, a, frame_b, ns_b, b, (state_c[0], ns_c, *state_c[1:4]),
-                                  None if d is None else (d[2][0], d[1], *d[2][1:4]), wall_ns)
-        return done if done < 3 or d is not None else 3
-
-    def _step_records(self, frame_a, ns_a, a, frame_b, ns_b, b, c, d, wall_ns: int) -> int:
-        """`compiled_log.step_records` of frames a and b (their `_known_frame`s) and the rendered messages
-        c and d ((topic, sim_ns, renderer, main, extra); d may be None); how many it wrote (0-4)."""
-        topic_c, ns_c, renderer_c, main_c, extra_c = c[:5]
-        topic_d, ns_d, renderer_d, main_d, extra_d = d[:5] if d is not None else (None, ns_c, _NO_RENDERER, _EMPTY, _EMPTY)
+        topic_c, renderer_c, main_c, extra_c = state_c[:4]
+        topic_d, renderer_d, main_d, extra_d = d[2][:4] if d is not None else (None, _NO_RENDERER, _EMPTY, _EMPTY)
         channels = self._step_channels.get((topic_c, topic_d))
         if channels is None:
             channels = self._step_channels[(topic_c, topic_d)] = np.array(
                 (self._json_channel(topic_c), 0 if d is None else self._json_channel(topic_d)), dtype=np.int64)
         times = self._step_times
-        times[0], times[1], times[2], times[3], times[4] = ns_a, ns_b, ns_c, ns_d, wall_ns
+        times[0], times[1], times[2], times[3], times[4] = ns_a, ns_b, ns_c, ns_c if d is None else d[1], wall_ns
         chunk = self._compiled_room(wall_ns)
         done = self._compiled.step_records(
             chunk.data, chunk.meta, chunk.marks, frame_a, a[2], *a[0][5:], frame_b, b[2], *b[0][5:], channels,
@@ -710,7 +674,7 @@ class RunLog:
             _floats(extra_d), times)
         if done:
             self._compiled_written((0, 2, 4, 5, 6)[done])
-        return done
+        return done if done < 3 or d is not None else 3
 
     def _known_frame(self, direction: str, frame: bytes) -> tuple | None:
         """`_compiled_frame`'s answer kept for the frame's (direction, message id), or None (frame[9] exists)."""
