@@ -2,9 +2,13 @@
 names the reference code it transliterates; keep them in step."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 
+from uuv.mavlink.jit import forget_stale
+
+from . import fast
 from .fast import (
     A_B,
     A_COMMAND,
@@ -127,6 +131,7 @@ from .fast import (
 )
 
 numba = _numba()
+forget_stale(__file__, Path(fast.__file__))  # the layout's constants are compiled in from fast.py
 jit = numba.njit(cache=True, error_model="numpy", nogil=True)
 
 

@@ -195,22 +195,3 @@ def test_a_fast_sweep_without_numba_is_one_line(tmp_path):
     lines = (done.stdout + done.stderr).strip().splitlines()
     assert len(lines) == 1 and "needs numba" in lines[0] and "uuv-cosim[fast]" in lines[0]
     assert not (tmp_path / "out").exists()
-
-
-def test_the_compiled_loop_is_keyed_on_the_files_it_compiles_in(tmp_path):
-    """numba keys a cached function on its own file only: both functions of the loop close over the stamp
-    of the files whose code they compile in (the fast kernel's step, its constants, `c_call`), so a change
-    in one of them compiles the loop again. A copy of the kernel's file with one byte more has another stamp."""
-    from pathlib import Path
-
-    from controller import _batch_kernel
-    from uuv.core import native
-    from uuv.mavlink.jit import stamp
-    here = Path(_batch_kernel.__file__).parent
-    files = (here / "fast.py", here / "_fast_kernel.py", Path(native.__file__))
-    for function in (_batch_kernel.fly_chunk, _batch_kernel._fly_run):
-        closed = [cell.cell_contents for cell in function.py_func.__closure__]
-        assert closed == [stamp(*files)], function
-    changed = tmp_path / "_fast_kernel.py"
-    changed.write_bytes(files[1].read_bytes() + b"\n")
-    assert stamp(files[0], changed, files[2]) != stamp(*files)

@@ -1,6 +1,7 @@
 """What the two processes' compiled paths share (issue 14): numba with its machine code cached under
 UUV_COSIM_CACHE/numba, MAVLink's frame CRC for compiled code, and the stamp that makes a cached
-caller follow a change in a file it calls into. Importing this module does not import numba.
+caller follow a change in a file it calls into (or, for a module of plain functions, `forget_stale`).
+Importing this module does not import numba.
 
 Why a stamp: numba's cache keys a function on its own file only; a cached function that calls into
 another file keeps the old callee's code after that file changes. A caller closes over `stamp(files)`
@@ -39,6 +40,43 @@ def stamp(*files: Path) -> int:
     """A hash of `files`' sources (this module's own included), for a cached caller to close over."""
     digest = hashlib.sha256(b"".join(Path(f).read_bytes() for f in (__file__, *files)))
     return int.from_bytes(digest.digest()[:7], "little")
+
+
+def forget_stale(module_file: str | Path, *files: Path) -> None:
+    """Before a module's cached numba functions load (call it at the module's top, numba loaded): when
+    `files`, the other files whose code or constants they compile in, changed since the last time, the
+    module's cache index is removed, and numba compiles its functions again. Why: numba keys a cached
+    function on its own file's time and size and on its bytecode, never on the globals it reads from
+    another file, so a `git checkout` or `git pull` that changed only `fast.py`'s layout (or only the
+    kernel, for the batched runner) kept the cached copies, the old slots inside. For a module of plain
+    functions; a function made by a factory closes over `stamp(files)` instead. The stamp is recorded
+    beside the index, `<module>.sources`; a cache that cannot be written is left as numba leaves it."""
+    marker, current = sources_marker(module_file), str(stamp(*files))
+    cache_dir, module = marker.parent, Path(module_file).stem
+    try:
+        if marker.read_text() == current:
+            return
+    except OSError:
+        pass  # none recorded yet: the cache may be from before the stamp, so it goes too
+    try:
+        for index in cache_dir.glob(f"{module}.*.nbi"):
+            index.unlink(missing_ok=True)
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        marker.write_text(current)
+    except OSError:
+        pass
+
+
+def sources_marker(module_file: str | Path) -> Path:
+    """Where `forget_stale` records the stamp of a module's other files: beside the module's cache index,
+    in numba's cache directory for its folder (numba's own naming of that directory)."""
+    import numba  # loaded by the caller, with the project's cache (`load_numba`)
+    from numba.core.caching import _CacheLocator
+
+    module_file = Path(module_file)
+    cache_dir = (Path(numba.config.CACHE_DIR) / _CacheLocator.get_suitable_cache_subpath(str(module_file))
+                 if numba.config.CACHE_DIR else module_file.parent / "__pycache__")
+    return cache_dir / f"{module_file.stem}.sources"
 
 
 def crc(data, start, end, extra):
