@@ -4,8 +4,9 @@ and the controller's batched runner call the FMU's fmi2SetReal / fmi2DoStep / fm
 
 Why by address: an address is a plain number, so a cached compiled function does not depend on where
 a process loaded the FMU, and a call is one machine call, with no ctypes object in between. Import
-this module once numba is loaded with the project's cache (`uuv.mavlink.jit.load_numba`); a compiled
-caller that uses it keeps its code in its own cache entry, so this file is in its stamp (`uuv.mavlink.jit.stamp`).
+this module once numba is loaded with the project's cache (`uuv.mavlink.jit.load_numba`). A cached
+caller keeps `c_call`'s code in its own cache entry, so this file is among the files it follows
+(`uuv.mavlink.jit.stamp` in a factory's closure, or `uuv.mavlink.jit.forget_stale` for a module).
 """
 
 from llvmlite import ir  # numba's, there once numba is
