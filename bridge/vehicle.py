@@ -46,6 +46,7 @@ from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Samples, spread
 from uuv.runlog.json_template import EXTRA, EXTRA_INT, F64, Template
 from uuv.runlog.topics import POSE_PERIOD_NS
+from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY
 from uuv.scenario import Scenario
 
 from .plant import plant_from_scenario
@@ -325,6 +326,7 @@ class SimVehicle(LinkedProcess):
             self._publish_counters()
             self._next_counters_ns = sim_ns + COUNTERS_PERIOD_NS
         self._heartbeat()
+        self.log.stepped(self.k, wait=True)  # every LOCKSTEP_WRITE_EVERY-th state: the log's queue written now
 
     def _publish_wrench(self, outputs: np.ndarray) -> None:
         """The last step's /plant/wrench (`outputs`: a copy of the FMU's outputs after it)."""
@@ -336,6 +338,12 @@ class SimVehicle(LinkedProcess):
                                       plant_wrench_message, t, requested, outputs)
         else:
             self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
+
+    def _log_write_every(self) -> int:
+        """In lockstep the bridge writes its log's queue every LOCKSTEP_WRITE_EVERY states, before it waits
+        for the command, and the controller writes its own meanwhile (`RunLog`'s `write_every`); in
+        real time the idle turns write it (the wall clock paces the run, and leaves the time)."""
+        return 0 if self.realtime else LOCKSTEP_WRITE_EVERY
 
     def _compiled_log(self) -> bool:
         """With the compiled answer: the path that compiles with numba anyway (the general path and the

@@ -25,6 +25,7 @@ from uuv.mavlink.signing import Signing
 from uuv.mavlink.timing import Intervals, Samples, spread
 from uuv.runlog.json_template import F64, ROT, Template
 from uuv.runlog.topics import POSE_PERIOD_NS
+from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY
 from uuv.scenario import Scenario
 
 from .closed_loop import run_summary
@@ -125,6 +126,7 @@ class ControllerProcess(LinkedProcess):
             compiled(), compiled(report=True)  # the fast path's compiled calls, ready before the link opens (as the kernel)
         self.full_scale = np.array(scenario.full_scale)
         self.t_usec = 0
+        self._dt_ns = round(scenario.run.dt * 1e9)  # a state's step: its time over this (`_log_state`)
         self.tracking = TrackingFigures()  # the summary's figures, step by step (memory stays flat)
         self._last_usec = None
         self._last_command = None
@@ -380,9 +382,17 @@ class ControllerProcess(LinkedProcess):
             self.log.reference_pose(sim_ns, s.pos_desired, s.quat_desired)
             self._next_pose_ns = sim_ns + POSE_PERIOD_NS
         self.tracking.add(*s.fields(TRACKING_FIELDS))
+        self.log.stepped(round(sim_ns / self._dt_ns), wait=False)  # the bridge's cadence: see `_log_write_every`
 
     def _compiled_log(self) -> bool:
         return self.controller.kernel == "fast"
+
+    def _log_write_every(self) -> int:
+        """Sim profile: every LOCKSTEP_WRITE_EVERY-th state, the bridge writes its log's queue before it
+        waits, and this process writes its own in the idle turns of its wait for the next state, which
+        that makes long (`RunLog`'s `write_every`). Safe in real time too: the next state ends the turns.
+        A real autopilot (the ArduSub profile) paces the run: its idle turns write as they come."""
+        return LOCKSTEP_WRITE_EVERY if self.profile == "sim" else 0
 
     def _state_renderer(self, s):
         """The compiled `/controller/state` of rows laid out as `s`'s (made at the first)."""

@@ -26,6 +26,7 @@ from uuv.cli.launcher import launch
 from uuv.mavlink import wire
 from uuv.runlog.reader import read_run
 from uuv.runlog.topics import TOPICS
+from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY, STEP_MESSAGES
 from uuv.scenario import load_scenario
 
 DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
@@ -187,6 +188,19 @@ def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_do
         assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
 
 
+def test_in_lockstep_both_logs_are_written_every_n_steps_and_hold_no_more(run, logs):
+    """`RunLog`'s `write_every` in a real run: the bridge writes its log's queue on every
+    LOCKSTEP_WRITE_EVERY-th state and the controller in the wait that follows it; neither log holds
+    more than that many steps' messages, and every message still reaches the file (the test above)."""
+    _, summary = run
+    for name, log in logs.items():
+        stats = {key: float(value) for key, value in log.metadata["log_stats"].items()}
+        states = len(log.topics["/plant/state" if name == "bridge" else "/controller/state"])
+        assert stats["lockstep_writes"] == pytest.approx(states / LOCKSTEP_WRITE_EVERY, abs=1), name
+        assert 0 < stats["max_backlog"] <= LOCKSTEP_WRITE_EVERY * STEP_MESSAGES, name
+        assert stats["messages"] == sum(len(records) for records in log.topics.values()), name
+
+
 def test_the_bridge_log_shows_the_reference_it_was_asked_to_follow(logs):
     bridge, controller = logs["bridge"], logs["controller"]
     poses = bridge.topics["/reference/pose"]
@@ -295,6 +309,8 @@ def test_real_time_mode_paces_the_run_to_the_wall_clock(tmp_path):
     flown = json.loads((tmp_path / "bridge_summary.json").read_text())["sim_time_s"]  # 2 s and the steps to the disarm
     assert summary["real_time_factor"] == pytest.approx(flown / summary["loop_wall_s"])
     assert summary["step_lateness_ms"]["median"] is not None  # measured (its size: a benchmark's business)
+    stats = read_run(tmp_path / "bridge.mcap").metadata["log_stats"]
+    assert int(stats["lockstep_writes"]) == 0  # paced: the idle turns write the log (`RunLog`'s write_every)
 
 
 def test_a_first_fast_kernel_run_compiles_into_a_cold_cache_and_still_flies(fast_run):

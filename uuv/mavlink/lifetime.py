@@ -220,6 +220,11 @@ class LinkedProcess:
         process compiles its own path with numba anyway (the fast kernel)."""
         return False
 
+    def _log_write_every(self) -> int:
+        """`RunLog`'s `write_every`: the lockstep steps between two writes of the log's queue, where the
+        process flies a lockstep (0: the idle turns write, as where the peer paces the run)."""
+        return 0
+
     def _opened(self) -> None:
         """Just after the link opened, before the announcement: warn when it is reachable unsigned."""
         if exposure := exposure_warning(self.link, self.signing):
@@ -269,7 +274,8 @@ class LinkedProcess:
         install_signal_handlers()
         self._summary_error = self._summary_reason = None
         try:
-            self.log = RunLog(self.log_path, self.name, background="idle", compiled=self._compiled_log(), link={
+            self.log = RunLog(self.log_path, self.name, background="idle", compiled=self._compiled_log(),
+                              write_every=self._log_write_every(), link={
                 "url": self.url, "profile": self.profile, "signing": "on" if self.signing else "off"})
         except LogWriteError as e:  # the file cannot even be made
             self._say_write_failure(str(e), {

@@ -28,6 +28,23 @@ the open batch, which the loop's next idle turn (`work`) closes and writes as on
 step's 4-8 messages, their records appended at once (`mcap_append`'s `append_many`), one wall clock
 for them as publish_time; past the bound the caller writes the oldest batch itself.
 
+Why `write_every` (the lockstep pair, issue 14): in plain idle mode each process writes a step's
+messages while it waits for its peer's next datagram, but that datagram comes ~60 us after the
+answer, and a step's writing (~40 us of compiled records, lz4 and Python) is not cut short when it
+arrives: the answer waits for it, step after step. With `write_every=N` the idle turns write
+nothing; on every N-th lockstep step (`stepped`) the bridge, which owns the lockstep, writes its
+whole queue at once before it waits, and the controller writes its own in the idle turns of that
+step's wait, which the bridge's writing makes long, and of the waits after it until its queue is
+empty. Both processes write at the same time, and the steps between cost only the answers. The
+controller's turns end when the next state comes, so a controller paced by the wall clock answers
+on time. Measured (signed 20-s fast-kernel paper_bgf runs through `uuv.cli.launcher.launch`,
+alternated, 10 rounds): medians 179-181 us a step in plain idle mode, 161-165 us with N = 25 or 50
+(at 25 the bridge writes ~114 messages in ~1.0 ms each time, 2.7 ms at most: well inside the 20 ms
+before it re-sends a state), and 105-117 us with nothing written during the loop at all.
+The queue holds up to N steps' messages (`max_queue` is N * STEP_MESSAGES), and the idle turns
+also write once `flush_interval` has passed without a write, so a stalled lockstep (a silent peer)
+keeps its log on disk as before. A live view turns this off (it wants each message as it comes).
+
 Why `compiled` (the fast kernel's logs, issue 14): a lockstep step's frames and state topics are then
 written by compiled calls straight into the open chunk (`compiled_log.py`: a frame's two records in one
 call, a state topic's in another), each template checked once against the general path's encoding;
@@ -77,6 +94,8 @@ RAW_TOPIC = "/mavlink/raw"
 BURST, BURST_PAUSE, IDLE_PAUSE = 8, 50e-6, 1e-3  # entries, s, s: see RunLog._drain
 MAX_QUEUE, IDLE_MAX_QUEUE = 4096, 64  # the writer thread's queue (entries), the idle mode's (messages: see above)
 BATCH = 16  # idle mode: messages per queue entry at most (a lockstep step puts 4-8)
+STEP_MESSAGES = 8  # a lockstep step's messages at most: `write_every`'s bound is that many steps of them
+LOCKSTEP_WRITE_EVERY = 25  # steps: the lockstep processes' `write_every` (see above)
 DIRECTIONS = ("in", "out")
 _OPEN: "weakref.WeakSet[RunLog]" = weakref.WeakSet()
 
@@ -214,17 +233,22 @@ class RunLog:
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
     `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
-    thread), in idle mode the messages (IDLE_MAX_QUEUE: see the module's docstring). `compiled`: the
-    lockstep pair and `publish_rendered`'s topics written by compiled calls (needs numba; see above).
+    thread), in idle mode the messages (IDLE_MAX_QUEUE, or `write_every` * STEP_MESSAGES: see the module's
+    docstring). `write_every`: idle mode only, the lockstep steps between two writes of the queue
+    (`stepped`; 0: the idle turns write). `compiled`: the lockstep pair and `publish_rendered`'s topics written by
+    compiled calls (needs numba; see above).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
                  mavlink_version: int = 2, link: Mapping[str, str] | None = None,
                  mavlink_topics: Iterable[tuple[str, str]] = (), chunk_size: int = 256 * 1024,
                  flush_interval: float = 0.25, max_queue: int | None = None, background: bool | str = True,
-                 live=None, compiled: bool = False):
+                 live=None, compiled: bool = False, write_every: int = 0):
         if background not in (True, False, "idle"):
             raise ValueError(f"background must be True, False or 'idle', not {background!r}")
+        if write_every and (background != "idle" or not isinstance(write_every, int) or write_every < 0):
+            raise ValueError(f"write_every must be a step count >= 0, in idle mode only, not {write_every!r} "
+                             f"(background={background!r})")
         if mavlink_topics:  # resolved first: a misspelt name fails before a file is made
             module = importlib.import_module(f"pymavlink.dialects.v{mavlink_version}0.{dialect}")
             classes = {cls.msgname: cls for cls in module.mavlink_map.values()}
@@ -238,7 +262,9 @@ class RunLog:
                              else None)
         self.compiled = compiled  # the per-step JSON rendered in compiled calls (`publish_rendered`, LeanCopies)
         self.flush_interval = flush_interval
-        self._max_queue = max_queue or (IDLE_MAX_QUEUE if background == "idle" else MAX_QUEUE)
+        self._max_queue = max_queue or (max(IDLE_MAX_QUEUE, write_every * STEP_MESSAGES) if background == "idle" else MAX_QUEUE)
+        self._write_every = self._every_asked = write_every  # 0 while a live view is attached (attach_live)
+        self._window = False  # write_every: the idle turns write until the next step (`stepped`)
         self._queue: collections.deque = collections.deque()
         self._stopped = False  # closing, closed or failed: refuse new messages
         self._queuing = False  # idle mode, open and writable: `_put` queues without its other checks
@@ -249,7 +275,7 @@ class RunLog:
         self._error: BaseException | None = None
         self._write_error: LogWriteError | None = None  # the file cannot be written (see LogWriteError)
         self._write_error_raised = False
-        self.stats = {"messages": 0, "queue_waits": 0, "queue_wait_s": 0.0, "max_backlog": 0}
+        self.stats = {"messages": 0, "queue_waits": 0, "queue_wait_s": 0.0, "max_backlog": 0, "lockstep_writes": 0}
 
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -394,10 +420,16 @@ class RunLog:
 
     def work(self) -> bool:
         """Idle mode: write one queued entry -- the messages of one batch -- (and flush when due); True
-        while more are queued. LogWriteError (once) if the file cannot be written."""
+        while more are queued. With `write_every`, only in a window: from a `stepped` due step, or once
+        `flush_interval` has passed, until the queue is empty. LogWriteError (once) if the file cannot
+        be written."""
         if self._write_error is not None:
             self._raise_write_error()
             return False
+        if self._write_every and not self._window:
+            if time.monotonic() - self._last_flush < self.flush_interval:
+                return False
+            self._window = True  # a stalled lockstep, or a run paced by the wall clock: written as it idles
         try:
             if self._batch:
                 self._close_batch()
@@ -410,7 +442,36 @@ class RunLog:
         except OSError as e:
             self._write_failed(e)
             self._raise_write_error()
+        if not self._queue:
+            self._window = False
         return bool(self._queue)
+
+    def stepped(self, k: int, wait: bool) -> None:
+        """With `write_every`: lockstep step `k`'s messages are all put. On every `write_every`-th step
+        the queue is written: now, by the caller (`wait`: the bridge, before it waits for the next
+        command), or in the idle turns until the next step (the controller, while the bridge writes)."""
+        if self._write_every > 0 and k % self._write_every == 0:
+            self.stats["lockstep_writes"] += 1
+            if wait:
+                self.write_queued()
+            else:
+                self._window = True
+
+    def write_queued(self) -> None:
+        """Idle mode: every queued message written now (and flushed when due). LogWriteError (once) if
+        the file cannot be written."""
+        if self._write_error is not None:
+            self._raise_write_error()
+            return
+        self._queue_batch()
+        self.stats["max_backlog"] = max(self.stats["max_backlog"], self._backlog)
+        try:
+            while self._queue:
+                self._work_raw()
+            self._maybe_flush()
+        except OSError as e:
+            self._write_failed(e)
+            self._raise_write_error()
 
     def _wait_for_room(self) -> None:
         """Block (never drop) until there is room: in idle mode the caller writes the oldest entries
@@ -588,8 +649,10 @@ class RunLog:
         every)` as well, the bytes the log writes, on the writer's side, and call `sink.poll(now)`
         whenever the log may flush (`live.py`: the live view; `every`: a message the viewer needs
         even if it paces the topic, the static /tf). A sink must neither block nor raise. None: the
-        live view is off (the default: it costs one test per message and per poll)."""
+        live view is off (the default: it costs one test per message and per poll). A live view
+        turns `write_every` off: it wants each message as it comes."""
         self._live = sink
+        self._write_every = self._every_asked if sink is None else 0
         self._frame_records.clear()  # the compiled frame records skip the live view: off while it is on
         self._live_channels = {c: t for c, t in self._json_topics.items() if sink is not None and sink.wants(t)}
 
