@@ -24,8 +24,9 @@ def step(log: RunLog, k: int, wait: bool, per_step: int = 3) -> None:
 
 def test_the_idle_turns_hold_the_queue_and_every_nth_step_writes_it_all_at_once(tmp_path):
     with RunLog(tmp_path / "bridge.mcap", "bridge", background="idle", write_every=EVERY) as log:
-        backlogs = []
+        backlogs, started = [], {}
         for k in range(1, 3 * EVERY + 3):
+            started[k] = time.time_ns()
             step(log, k, wait=True)
             assert log.work() is False  # nothing written in an idle turn between two due steps
             backlogs.append(log.backlog)
@@ -33,6 +34,10 @@ def test_the_idle_turns_hold_the_queue_and_every_nth_step_writes_it_all_at_once(
     # due at 5, 10, 15: written there; held (growing by 3 a step) in between
     assert backlogs == [3, 6, 9, 12, 0, 3, 6, 9, 12, 0, 3, 6, 9, 12, 0, 3, 6]
     assert counters(tmp_path / "bridge.mcap") == list(range(3, 3 * (3 * EVERY + 3)))  # close() wrote the rest
+    # held or not, a step's messages are one entry: their publish_time is the wall clock of that step's calls
+    for record in read_run(tmp_path / "bridge.mcap").topics["/counters"]:
+        k = record.message["n"] // 3
+        assert started[k] <= record.publish_time < started.get(k + 1, time.time_ns()), k
     assert log.stats["max_backlog"] == 4 * 3 + 3  # four held steps and the due step's own
 
 

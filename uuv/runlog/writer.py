@@ -426,13 +426,13 @@ class RunLog:
         if self._write_error is not None:
             self._raise_write_error()
             return False
-        if self._write_every and not self._window:
-            if time.monotonic() - self._last_flush < self.flush_interval:
-                return False
-            self._window = True  # a stalled lockstep, or a run paced by the wall clock: written as it idles
         try:
-            if self._batch:
+            if self._batch:  # closed at the first idle turn, held or not: one entry (one publish_time) a step
                 self._close_batch()
+            if self._write_every and not self._window:
+                if time.monotonic() - self._last_flush < self.flush_interval:
+                    return False
+                self._window = True  # a stalled lockstep, or a run paced by the wall clock: written as it idles
             if self._queue:
                 if self._backlog > self.stats["max_backlog"]:  # the backlog grows between two calls only
                     self.stats["max_backlog"] = self._backlog
