@@ -188,11 +188,10 @@ def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_do
         assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
 
 
-def test_in_lockstep_both_logs_are_written_every_n_steps_and_hold_no_more(run, logs):
+def test_in_lockstep_both_logs_are_written_every_n_steps_and_hold_no_more(logs):
     """`RunLog`'s `write_every` in a real run: the bridge writes its log's queue on every
     LOCKSTEP_WRITE_EVERY-th state and the controller in the wait that follows it; neither log holds
     more than that many steps' messages, and every message still reaches the file (the test above)."""
-    _, summary = run
     for name, log in logs.items():
         stats = {key: float(value) for key, value in log.metadata["log_stats"].items()}
         states = len(log.topics["/plant/state" if name == "bridge" else "/controller/state"])

@@ -233,10 +233,10 @@ class RunLog:
     writing off the critical path without a second thread contending for the GIL, which costs a
     waking loop up to a whole writer burst (measured: a UDP round trip of 0.8 ms instead of 0.3).
     `max_queue`: the entries queued before the caller waits (default MAX_QUEUE with the writer
-    thread), in idle mode the messages (IDLE_MAX_QUEUE, or `write_every` * STEP_MESSAGES: see the module's
-    docstring). `write_every`: idle mode only, the lockstep steps between two writes of the queue
-    (`stepped`; 0: the idle turns write). `compiled`: the lockstep pair and `publish_rendered`'s topics written by
-    compiled calls (needs numba; see above).
+    thread), in idle mode the messages (IDLE_MAX_QUEUE, or `write_every` * STEP_MESSAGES: see the
+    module's docstring). `write_every`: idle mode only, the lockstep steps between two writes of the
+    queue (`stepped`; 0: the idle turns write). `compiled`: the lockstep pair and `publish_rendered`'s
+    topics written by compiled calls (needs numba; see above).
     """
 
     def __init__(self, path: str | os.PathLike, process: str, *, dialect: str = "ardupilotmega",
@@ -262,9 +262,10 @@ class RunLog:
                              else None)
         self.compiled = compiled  # the per-step JSON rendered in compiled calls (`publish_rendered`, LeanCopies)
         self.flush_interval = flush_interval
-        self._max_queue = max_queue or (max(IDLE_MAX_QUEUE, write_every * STEP_MESSAGES) if background == "idle" else MAX_QUEUE)
+        idle_bound = max(IDLE_MAX_QUEUE, write_every * STEP_MESSAGES)
+        self._max_queue = max_queue or (idle_bound if background == "idle" else MAX_QUEUE)
         self._write_every = self._every_asked = write_every  # 0 while a live view is attached (attach_live)
-        self._window = False  # write_every: the idle turns write until the next step (`stepped`)
+        self._window = False  # write_every: the idle turns write until the queue is empty (`stepped`)
         self._queue: collections.deque = collections.deque()
         self._stopped = False  # closing, closed or failed: refuse new messages
         self._queuing = False  # idle mode, open and writable: `_put` queues without its other checks
@@ -449,15 +450,15 @@ class RunLog:
     def stepped(self, k: int, wait: bool) -> None:
         """With `write_every`: lockstep step `k`'s messages are all put. On every `write_every`-th step
         the queue is written: now, by the caller (`wait`: the bridge, before it waits for the next
-        command), or in the idle turns until the next step (the controller, while the bridge writes)."""
+        command), or in the idle turns until it is empty (the controller, while the bridge writes)."""
         if self._write_every > 0 and k % self._write_every == 0:
             self.stats["lockstep_writes"] += 1
             if wait:
-                self.write_queued()
+                self._write_queued()
             else:
                 self._window = True
 
-    def write_queued(self) -> None:
+    def _write_queued(self) -> None:
         """Idle mode: every queued message written now (and flushed when due). LogWriteError (once) if
         the file cannot be written."""
         if self._write_error is not None:
