@@ -736,9 +736,10 @@ class RunLog:
             chunk.data, chunk.meta, chunk.marks, frame_a, a[2], *a[0][5:], frame_b, b[2], *b[0][5:], channels,
             renderer_c.ops, renderer_c.literals, main_c, _floats(extra_c), renderer_d.ops, renderer_d.literals, main_d,
             _floats(extra_d), times)
-        if done:
-            self._compiled_written((0, 2, 4, 5, 6)[done])
-        return done if done < 3 or d is not None else 3
+        written = done if done < 3 or d is not None else 3  # without d, 4 says only that none is left
+        if written:
+            self._compiled_written((0, 2, 4, 5, 6)[written])  # records: a frame's two, a message's one
+        return written
 
     def _known_frame(self, direction: str, frame: bytes) -> tuple | None:
         """`_compiled_frame`'s answer kept for the frame's (direction, message id), or None (frame[9] exists)."""
