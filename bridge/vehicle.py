@@ -340,10 +340,12 @@ class SimVehicle(LinkedProcess):
             self.log.publish_built("/plant/wrench", sim_ns, plant_wrench_message, t, requested, outputs)
 
     def _log_write_every(self) -> int:
-        """In lockstep the bridge writes its log's queue every LOCKSTEP_WRITE_EVERY states, before it waits
-        for the command, and the controller writes its own meanwhile (`RunLog`'s `write_every`); in
-        real time the idle turns write it (the wall clock paces the run, and leaves the time)."""
-        return 0 if self.realtime else LOCKSTEP_WRITE_EVERY
+        """With the compiled answer and log (lockstep, the fast kernel) the bridge writes its log's queue
+        every LOCKSTEP_WRITE_EVERY states, before it waits for the command, and the controller writes
+        its own meanwhile (`RunLog`'s `write_every`). Elsewhere the idle turns write it: in real time
+        the wall clock leaves the time, and with the reference kernel's Python logs the pair's writing
+        is too uneven to share a wait (its loop measured 516 -> 539 us a step with it)."""
+        return LOCKSTEP_WRITE_EVERY if self._compiled_log() else 0
 
     def _compiled_log(self) -> bool:
         """With the compiled answer: the path that compiles with numba anyway (the general path and the

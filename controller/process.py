@@ -388,11 +388,12 @@ class ControllerProcess(LinkedProcess):
         return self.controller.kernel == "fast"
 
     def _log_write_every(self) -> int:
-        """Sim profile: every LOCKSTEP_WRITE_EVERY-th state, the bridge writes its log's queue before it
-        waits, and this process writes its own in the idle turns of its wait for the next state, which
-        that makes long (`RunLog`'s `write_every`). Safe in real time too: the next state ends the turns.
-        A real autopilot (the ArduSub profile) paces the run: its idle turns write as they come."""
-        return LOCKSTEP_WRITE_EVERY if self.profile == "sim" else 0
+        """Sim profile, the fast kernel: every LOCKSTEP_WRITE_EVERY-th state, the bridge writes its log's
+        queue before it waits, and this process writes its own in the idle turns of its wait for the next
+        state, which that makes long (`RunLog`'s `write_every`; the bridge's docstring says where not).
+        Safe in real time too: the next state ends the turns. A real autopilot (the ArduSub profile)
+        paces the run: its idle turns write as they come."""
+        return LOCKSTEP_WRITE_EVERY if self.profile == "sim" and self._compiled_log() else 0
 
     def _state_renderer(self, s):
         """The compiled `/controller/state` of rows laid out as `s`'s (made at the first)."""

@@ -26,7 +26,7 @@ from uuv.cli.launcher import launch
 from uuv.mavlink import wire
 from uuv.runlog.reader import read_run
 from uuv.runlog.topics import TOPICS
-from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY, STEP_MESSAGES
+from uuv.runlog.writer import IDLE_MAX_QUEUE, LOCKSTEP_WRITE_EVERY, STEP_MESSAGES
 from uuv.scenario import load_scenario
 
 DURATION = 15.0  # s of the 100-s spiral: the ramp, the first turn, and the BGF transient
@@ -188,16 +188,23 @@ def test_the_fast_kernel_over_mavlink_logs_and_sums_what_the_reference_kernel_do
         assert summary[key] == pytest.approx(from_log[key], rel=1e-9), key
 
 
-def test_in_lockstep_both_logs_are_written_every_n_steps_and_hold_no_more(logs):
-    """`RunLog`'s `write_every` in a real run: the bridge writes its log's queue on every
-    LOCKSTEP_WRITE_EVERY-th state and the controller in the wait that follows it; neither log holds
-    more than that many steps' messages, and every message still reaches the file (the test above)."""
-    for name, log in logs.items():
-        stats = {key: float(value) for key, value in log.metadata["log_stats"].items()}
-        states = len(log.topics["/plant/state" if name == "bridge" else "/controller/state"])
-        assert stats["lockstep_writes"] == pytest.approx(states / LOCKSTEP_WRITE_EVERY, abs=1), name
-        assert 0 < stats["max_backlog"] <= LOCKSTEP_WRITE_EVERY * STEP_MESSAGES, name
-        assert stats["messages"] == sum(len(records) for records in log.topics.values()), name
+def test_with_the_fast_kernel_both_logs_are_written_every_n_steps_and_hold_no_more(fast_run, logs):
+    """`RunLog`'s `write_every` in real runs: with the fast kernel the bridge writes its log's queue on
+    every LOCKSTEP_WRITE_EVERY-th state and the controller in the wait that follows it, neither log
+    holding more than that many steps' messages; with the reference kernel the idle turns write, as
+    before (bound IDLE_MAX_QUEUE). Every message reaches the file either way."""
+    out, _ = fast_run
+    fast = {name: read_run(out / f"{name}.mcap") for name in ("bridge", "controller")}
+    for kernel, runs in (("fast", fast), ("reference", logs)):
+        for name, log in runs.items():
+            stats = {key: float(value) for key, value in log.metadata["log_stats"].items()}
+            states = len(log.topics["/plant/state" if name == "bridge" else "/controller/state"])
+            assert stats["messages"] == sum(len(records) for records in log.topics.values()), (kernel, name)
+            if kernel == "fast":
+                assert stats["lockstep_writes"] == pytest.approx(states / LOCKSTEP_WRITE_EVERY, abs=1), name
+                assert 0 < stats["max_backlog"] <= LOCKSTEP_WRITE_EVERY * STEP_MESSAGES, name
+            else:
+                assert stats["lockstep_writes"] == 0 and stats["max_backlog"] <= IDLE_MAX_QUEUE, name
 
 
 def test_the_bridge_log_shows_the_reference_it_was_asked_to_follow(logs):
