@@ -13,9 +13,7 @@ allocation-heavy log writing more than its loop: its log falls behind its idle t
 did by chance on a loaded machine (x1.0001-x1.028 between runs). Its queue used to take up to 4096
 entries (~1 KB each) and the pages they held stayed resident: here x1.046, x1.022, x1.115 with backlogs
 of 1089, 2259, 1390 (load 10-12 on 2 cores); now the caller writes one entry for each one it queues
-beyond IDLE_MAX_QUEUE: x1.0003, x1.0007, x1.0003, backlog 64. A lockstep log holds up to
-LOCKSTEP_WRITE_EVERY steps' messages between its writes (`RunLog`'s `write_every`), its bound then
-LOCKSTEP_WRITE_EVERY * STEP_MESSAGES messages: resident once, flat from then on.
+beyond IDLE_MAX_QUEUE: x1.0003, x1.0007, x1.0003, backlog 64.
 """
 
 import os
@@ -26,7 +24,7 @@ import pytest
 from cosim import Processes, Relay
 from robust import rss_kb
 from uuv.runlog.reader import read_run
-from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY, STEP_MESSAGES
+from uuv.runlog.writer import IDLE_MAX_QUEUE
 
 WARM_S, LATE_S, DURATION_S = 8.0, 64.0, 70.0  # 7000 steps at dt = 10 ms
 HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is their Theil-Sen slope (`growth`)
@@ -90,4 +88,4 @@ def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
         f"{who} {' -> '.join(f'{kb / 1024:.2f}' for kb in series[who])} MB (x{ratios[who]:.4f}, max backlog "
         f"{backlog[who]})" for who in pids))
     assert all(ratio < BOUNDS[who] for who, ratio in ratios.items()), ratios
-    assert all(depth <= LOCKSTEP_WRITE_EVERY * STEP_MESSAGES for depth in backlog.values()), backlog
+    assert all(depth <= IDLE_MAX_QUEUE for depth in backlog.values()), backlog
