@@ -38,9 +38,11 @@ step's wait, which the bridge's writing makes long, and of the waits after it un
 empty. Both processes write at the same time, and the steps between cost only the answers. The
 controller's turns end when the next state comes, so a controller paced by the wall clock answers
 on time. Measured (signed 20-s fast-kernel paper_bgf runs through `uuv.cli.launcher.launch`,
-alternated, 10 rounds): medians 179-181 us a step in plain idle mode, 161-165 us with N = 25 or 50
-(at 25 the bridge writes ~114 messages in ~1.0 ms each time, 2.7 ms at most: well inside the 20 ms
-before it re-sends a state), and 105-117 us with nothing written during the loop at all.
+alternated): medians 179-181 us a step in plain idle mode, 161-165 us with N = 25 or 50 (10 rounds,
+a noisy spell), 162 -> 156 us at 25 on a quiet host (8 rounds), 105-117 us with nothing written
+during the loop at all. At 25 the bridge writes ~114 messages in ~1.0 ms each time, 2.7 ms at most:
+well inside the 20 ms before it re-sends a state. The lockstep processes ask for it with the fast
+kernel only (the reference kernel's Python logs are too uneven to share a wait: README).
 The queue holds up to N steps' messages (`max_queue` is N * STEP_MESSAGES), and the idle turns
 also write once `flush_interval` has passed without a write, so a stalled lockstep (a silent peer)
 keeps its log on disk as before. A live view turns this off (it wants each message as it comes).
