@@ -24,7 +24,8 @@ import pytest
 from cosim import Processes, Relay
 from robust import rss_kb
 from uuv.runlog.reader import read_run
-from uuv.runlog.writer import IDLE_MAX_QUEUE
+from uuv.runlog.writer import IDLE_MAX_QUEUE, LOCKSTEP_WRITE_EVERY, STEP_MESSAGES
+from uuv.scenario import load_scenario
 
 WARM_S, LATE_S, DURATION_S = 8.0, 64.0, 70.0  # 7000 steps at dt = 10 ms
 HOLDS = 5  # RSS read at 5 held steps, WARM_S to LATE_S evenly: the growth is their Theil-Sen slope (`growth`)
@@ -68,9 +69,14 @@ def test_the_growth_sees_a_leak_not_the_allocators_ups_and_downs():
 
 
 @pytest.mark.slow
-def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
+@pytest.mark.parametrize("kernel", ["reference", "fast"])
+def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path, kernel):
+    """Both kernels: the fast one's logs are written every LOCKSTEP_WRITE_EVERY steps, their queue
+    bounded by that many steps' messages (`RunLog`'s `write_every`), the reference one's by IDLE_MAX_QUEUE."""
+    scenario = tmp_path / "paper_bgf.toml"
+    scenario.write_text(load_scenario("paper_bgf").updated({"controller.kernel": kernel}).toml())
     relays = []
-    run = Processes(tmp_path, "paper_bgf", DURATION_S, controller_env=os.environ | {"PYTHONTRACEMALLOC": "1"},
+    run = Processes(tmp_path, str(scenario), DURATION_S, controller_env=os.environ | {"PYTHONTRACEMALLOC": "1"},
                     via=Relay.via(relays))
     pids = {"bridge": run.bridge.pid, "controller": run.controller.pid}
     series = {who: [] for who in pids}
@@ -88,4 +94,5 @@ def test_rss_stays_flat_over_a_long_lockstep_run(tmp_path):
         f"{who} {' -> '.join(f'{kb / 1024:.2f}' for kb in series[who])} MB (x{ratios[who]:.4f}, max backlog "
         f"{backlog[who]})" for who in pids))
     assert all(ratio < BOUNDS[who] for who, ratio in ratios.items()), ratios
-    assert all(depth <= IDLE_MAX_QUEUE for depth in backlog.values()), backlog
+    bound = IDLE_MAX_QUEUE if kernel == "reference" else LOCKSTEP_WRITE_EVERY * STEP_MESSAGES
+    assert all(depth <= bound for depth in backlog.values()), backlog
