@@ -492,7 +492,7 @@ class Link:
 
     def count_out(self, kind: str, frame: bytes, message=None) -> None:
         """A frame of type `kind` sent: counted, and handed to `on_frame` (`message` None: the log
-        decodes its copy off the loop). `send`'s, and the controller's fast path's after its `sendto`."""
+        decodes its copy off the loop). `send`'s, and both processes' fast paths' after their `sendto`."""
         self.sent[kind] += 1
         if self.on_frame:
             self.on_frame("out", frame, message)
@@ -630,8 +630,8 @@ class Link:
                  message=None) -> None:
         """A frame of type `kind` received and passed: counted, its sequence number followed (the
         peer's), and handed to `on_frame` (`frame` None: `message`'s bytes; `message` None: the log
-        decodes its copy off the loop, as for a frame sent). The general path's, and the controller's
-        fast path's after its `sendto`."""
+        decodes its copy off the loop, as for a frame sent). The general path's, and both processes'
+        fast paths' after their `sendto`."""
         self.received[kind] += 1
         if not stranger:
             last = self._last_seq.get(source)
