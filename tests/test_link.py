@@ -252,6 +252,24 @@ def test_what_the_peer_sent_just_before_the_latch_comes_before_what_it_sent_afte
         stranger.close()
 
 
+def test_once_latched_the_link_sends_from_the_address_the_peer_knows_and_a_gone_peer_costs_nothing(pair):
+    """The latched peer's datagrams go out through its own connected socket (a `send`, no route lookup a
+    datagram) from the address the peer latched; once the peer is gone, loopback answers with ICMP port
+    unreachable, which a connected socket reports on its next send: refused, not raised."""
+    vehicle, controller, port, _ = pair
+    controller.send(wire.heartbeat(vehicle=False))
+    vehicle.reply_to(receive_one(vehicle)[0].address)
+    assert vehicle.transport.isolated
+    vehicle.send(wire.heartbeat(vehicle=True))
+    assert [m.get_type() for m in receive_one(controller)] == ["HEARTBEAT"]
+    assert controller.transport.last_sender == ("127.0.0.1", port)  # the address the controller knows
+    controller.close()  # gone: its port answers with ICMP port unreachable
+    for _ in range(3):
+        vehicle.send(wire.heartbeat(vehicle=True))  # refused, not raised
+        time.sleep(0.01)
+    assert vehicle.receive(0.05) == []
+
+
 def test_bad_urls_and_busy_ports_give_clear_errors():
     with pytest.raises(LinkError, match="needs HOST:PORT"):
         Link("udpin:nowhere", system=1, component=1)

@@ -323,9 +323,16 @@ class _UdpTransport:
         self._early_others = [item for item in pending if item[1] != address]
 
     def write(self, data: bytes) -> None:
+        """To the peer: through its own socket once latched (connected, the same address and port as
+        `sock`, so the peer sees the same source). Why: a connected `send` skips the route lookup of each
+        `sendto`, 4.6-4.9 against 5.3-5.7 us a 258-byte datagram on loopback (back to back, one run); the
+        bare ping-pong that `uuv bench` sets the loop against sends on a connected socket too."""
         if self.peer is not None:
             try:
-                self.sock.sendto(data, self.peer)
+                if self._peer_sock is not None:
+                    self._peer_sock.send(data)
+                else:
+                    self.sock.sendto(data, self.peer)
             except (BlockingIOError, ConnectionRefusedError):
                 pass  # loopback peer not yet up or buffer full: the lockstep retry covers it
 
