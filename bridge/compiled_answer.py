@@ -35,6 +35,7 @@ from numba.core import types  # noqa: E402 -- numba is loaded (its cache set up)
 
 from uuv.core import native
 from uuv.core.native import c_call
+from uuv.mavlink import sha256
 
 KEY_LEN = 32  # the frame buffer starts with the signing key: SHA-256(key + frame) is then one call
 FRAMED, NOT_MINE, FMU_FAILED, TOO_LARGE = 0, 1, 2, 3  # what the compiled call returns; TOO_LARGE: a
@@ -53,7 +54,7 @@ N_F = 9
 
 
 _crc = numba.njit(cache=True, nogil=True)(jit.crc)
-_signature = numba.njit(cache=True, nogil=True)(jit.signature)
+_signature = numba.njit(cache=True, nogil=True)(sha256.signature)
 _verified = numba.njit(cache=True, nogil=True)(jit.verified)
 
 
@@ -81,8 +82,8 @@ def _control(frame, i):
 
 def _compile(signed_flag: int, state_length: int):
     """The compiled answer; only plain numbers are closed over (the cache's key pickles them), the stamp
-    of `jit.crc`'s and `c_call`'s files among them: a change there compiles the answer again."""
-    stamp = jit.stamp(Path(native.__file__))
+    of `jit.crc`'s, `c_call`'s and the signature's files among them: a change there compiles the answer again."""
+    stamp = jit.stamp(Path(native.__file__), Path(sha256.__file__))
     command_id, command_extra = COMMAND.id, COMMAND.crc_extra
     odometry_extra, magic, armed = ODOMETRY.crc_extra, lean.MAGIC_V2, fast_answer.ARMED
     payload_length, mode_at, signature_len = COMMAND_PAYLOAD, _MODE_AT, lean.SIGNATURE_LEN
@@ -108,7 +109,7 @@ def _compile(signed_flag: int, state_length: int):
             return NOT_MINE
         if signed:  # `Signing.verdict`'s check, for a stream it has seen, with the kept window's bound
             digest = np.empty(6, dtype=np.uint8)
-            _signature(out[:KEY_LEN], frame, n - 6, digest, 0)
+            _signature(io, IO_SIGN, out[:KEY_LEN], frame, n - 6, digest, 0)
             if not _verified(frame, n, digest, io, IO_SIGN):
                 return NOT_MINE
         if _crc(frame, 1, mode_at + 1, command_extra) != (frame[mode_at + 1] | frame[mode_at + 2] << 8):
@@ -157,7 +158,7 @@ def _compile(signed_flag: int, state_length: int):
         if signed:
             out[end + 2] = io[IO_LINK_ID]
             _put_bytes(out, end + 3, 6, io[IO_SIGN + jit.SIGN_OUT])
-            _signature(out[:KEY_LEN], out[KEY_LEN:], end + 9 - KEY_LEN, out, end + 9)
+            _signature(io, IO_SIGN, out[:KEY_LEN], out[KEY_LEN:], end + 9 - KEY_LEN, out, end + 9)
         return FRAMED
 
     return answer
@@ -198,6 +199,7 @@ class CompiledAnswer(FastAnswer):
         if self.signing is not None:
             self.buffer[:KEY_LEN] = self.signing.key
             io[IO_LINK_ID] = self.mav.signing.link_id
+            io[IO_SIGN + jit.SIGN_SHA256:IO_SIGN + jit.SIGN_SLOTS] = sha256.calls()
         self._arrays = (c.tau, c.vr_tau, c.current, c.vr_current)
         self._outputs = (c.outputs, c.vr_out, self.out)
 

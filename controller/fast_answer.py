@@ -43,6 +43,9 @@ from . import _fast_kernel, fast
 
 numba = fast._numba()  # imported by `_fast_kernel` already, with its cache under UUV_COSIM_CACHE
 
+from uuv.core import native  # after numba is loaded (its cache set up) by the line above
+from uuv.mavlink import sha256
+
 ODOMETRY, CONTROLS = mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message
 POSITION_TARGET, ATTITUDE_TARGET = mavlink.MAVLink_position_target_local_ned_message, mavlink.MAVLink_attitude_target_message
 POSITION_SIZE, ATTITUDE_SIZE = POSITION_TARGET.unpacker.size, ATTITUDE_TARGET.unpacker.size  # 51, 37 bytes
@@ -67,11 +70,11 @@ N_F = 22
 def _stamp() -> int:
     """A hash of the sources the compiled function calls into, which it closes over (see above)."""
     here = Path(__file__).parent
-    return jit.stamp(here / "fast.py", here / "_fast_kernel.py")
+    return jit.stamp(here / "fast.py", here / "_fast_kernel.py", Path(native.__file__), Path(sha256.__file__))
 
 
 _crc = numba.njit(cache=True, nogil=True)(jit.crc)
-_signature = numba.njit(cache=True, nogil=True)(jit.signature)
+_signature = numba.njit(cache=True, nogil=True)(sha256.signature)
 _verified = numba.njit(cache=True, nogil=True)(jit.verified)
 
 
@@ -113,7 +116,7 @@ def _compile():
         if frame[5] != io[IO_PEER_SYSTEM] or frame[6] != io[IO_PEER_COMPONENT]:
             return NOT_MINE
         if signed:  # `Signing.verdict`'s check, for a stream it has seen, with the kept window's bound
-            _signature(out[:KEY_LEN], frame, n - 6, payload, odometry_size)
+            _signature(io, IO_SIGN, out[:KEY_LEN], frame, n - 6, payload, odometry_size)
             if not _verified(frame, n, payload[odometry_size:], io, IO_SIGN):
                 return NOT_MINE
         if _crc(frame, 1, 10 + length, odometry_extra) != (frame[10 + length] | frame[11 + length] << 8):
@@ -182,8 +185,8 @@ def _compile():
 
 
 def _compile_framed():
-    """`_framed`, closed over `_stamp()` as its callers are: it calls `jit.signature`, and a cached
-    function keyed on this file alone would keep an old copy of that after jit.py changed."""
+    """`_framed`, closed over `_stamp()` as its callers are: it calls `sha256.signature`, and a cached
+    function keyed on this file alone would keep an old copy of it after its files changed."""
     stamp = _stamp()
 
     @numba.njit(cache=True, nogil=True)
@@ -211,7 +214,7 @@ def _compile_framed():
             for i in range(6):
                 out[end + 1 + i] = (timestamp >> (8 * i)) & 0xFF
             end += 7
-            _signature(out[:KEY_LEN], out[at:], end - at, out, end)
+            _signature(io, IO_SIGN, out[:KEY_LEN], out[at:], end - at, out, end)
             end += 6
         return end
 
@@ -329,6 +332,7 @@ class FastAnswer:
         if self.signing is not None:
             self.buffer[:KEY_LEN] = self.signing.key
             io[IO_LINK_ID] = mav.signing.link_id
+            io[IO_SIGN + jit.SIGN_SHA256:IO_SIGN + jit.SIGN_SLOTS] = sha256.calls()
         io[IO_THRUSTERS] = self.controller.allocator is not None
         run, slack = process.scenario.run, 1e-9 * process.scenario.run.dt  # as `Controller.finished`
         fio[F_DURATION_END], fio[F_TIME_LIMIT_END] = run.duration - slack, run.time_limit - slack

@@ -1,6 +1,7 @@
 """MAVLink 2 signing inside the compiled answers (uuv/mavlink/jit.py: `signature`, `verified`;
-`Signing.prepare_compiled`, `Signing.accept_compiled`): SHA-256 against hashlib, the check against
-`Signing.verdict` case by case, and the signing state after a compiled answer against the general path's."""
+uuv/mavlink/sha256.py: `signature`, libcrypto's or numba's; `Signing.prepare_compiled`,
+`Signing.accept_compiled`): SHA-256 against hashlib, the check against `Signing.verdict` case by case,
+and the signing state after a compiled answer against the general path's."""
 
 import hashlib
 
@@ -42,6 +43,31 @@ def test_the_signature_is_sha256s_first_six_bytes(compiled):
         function(key, data, n, out, 3)
         assert out[3:9].tobytes() == hashlib.sha256(key.tobytes() + data[:n].tobytes()).digest()[:6], n
         assert not out[:3].any() and not out[9:].any(), n
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("by", ["libcrypto", "numba"])
+def test_the_answers_signature_by_libcrypto_or_numba_is_sha256s_first_six_bytes(by):
+    """`sha256.signature`, which both compiled answers call: libcrypto's SHA256_* by address where this
+    Linux has them (hashlib's own OpenSSL), `jit.signature`'s numba code where their slots are 0; the
+    same lengths and keys as above, the signature written at an offset, nothing around it touched."""
+    import sys
+
+    from uuv.mavlink import sha256
+    calls = sha256.calls() if by == "libcrypto" else np.zeros(3, dtype=np.int64)
+    if by == "libcrypto" and sys.platform == "linux":
+        assert calls.all(), "hashlib's libcrypto has SHA256_Init, _Update and _Final"
+    function = numba.njit(sha256.signature)
+    io = np.full(2 + jit.SIGN_SLOTS, -7, dtype=np.int64)
+    io[2 + jit.SIGN_SHA256:] = calls
+    rng = np.random.default_rng(5)
+    for n in range(300):
+        key, data = rng.integers(0, 256, 32 if n % 3 else 7, dtype=np.uint8), rng.integers(0, 256, n + 9, dtype=np.uint8)
+        out = np.zeros(12, dtype=np.uint8)
+        function(io, 2, key, data, n, out, 3)
+        assert out[3:9].tobytes() == hashlib.sha256(key.tobytes() + data[:n].tobytes()).digest()[:6], (by, n)
+        assert not out[:3].any() and not out[9:].any(), (by, n)
+    assert (io[:2 + jit.SIGN_SHA256] == -7).all()  # the other slots are the caller's
 
 
 def _sender(system=1, component=1, link_id=0, timestamp=NOW) -> mavlink.MAVLink:

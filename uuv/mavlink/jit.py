@@ -157,9 +157,10 @@ def signature(key, data, end, out, at):
 
 # io slots of a compiled path that checks and signs (`Signing.prepare_compiled` fills the first four,
 # `verified` the fifth): the stream's last timestamp (-1: not seen yet), the floor, the kept window's
-# limit, the answer's timestamp, the frame's timestamp
-SIGN_LAST, SIGN_FLOOR, SIGN_LIMIT, SIGN_OUT, SIGN_IN = range(5)
-SIGN_SLOTS = 5
+# limit, the answer's timestamp, the frame's timestamp; then, from SIGN_SHA256, the three addresses of
+# `uuv.mavlink.sha256.calls()`, set once by the path's owner
+SIGN_LAST, SIGN_FLOOR, SIGN_LIMIT, SIGN_OUT, SIGN_IN, SIGN_SHA256 = range(6)
+SIGN_SLOTS = SIGN_SHA256 + 3
 
 
 def verified(frame, n, digest, io, at):
