@@ -25,11 +25,9 @@ class OceanCurrent:
         self.drive = self.sigma * math.sqrt(1.0 - self.phi ** 2)
         self.rng = np.random.default_rng(config.seed)
         self.value = self.mean.copy()
-
-    @property
-    def varying(self) -> bool:
-        """False for a constant current: then nobody needs to set the FMU's input after its start."""
-        return bool(self.sigma.any())
+        # False for a constant current: then nobody needs to set the FMU's input after its start. Kept, not
+        # worked out: the bridge asks twice a lockstep step (`sigma.any()` cost ~1.5 us each, in place)
+        self.varying = bool(self.sigma.any())
 
     def advance(self) -> np.ndarray:
         """The current over the next step."""
