@@ -26,7 +26,8 @@ class OceanCurrent:
         self.rng = np.random.default_rng(config.seed)
         self.value = self.mean.copy()
         # False for a constant current: then nobody needs to set the FMU's input after its start. Kept, not
-        # worked out: the bridge asks twice a lockstep step (`sigma.any()` cost ~1.5 us each, in place)
+        # worked out: `bool(sigma.any())` cost 3.0 us a call (warm), asked every step by the bridge and
+        # twice a step by the in-process loop
         self.varying = bool(self.sigma.any())
 
     def advance(self) -> np.ndarray:

@@ -113,8 +113,10 @@ def signature(key, data, end, out, at):
     (the key, then the frame up to its timestamp's end). SHA-256 (FIPS 180-4) in 64-bit integers
     masked to 32 bits, the message read in place through its padding: no copy of key + frame. Why here:
     both processes' compiled answers check a frame's signature and sign their own inside their one
-    call (hashlib from Python cost ~11-16 us of each critical path, measured in place). Plain Python
-    like `crc`: each compiled caller wraps it. `out` may be `data`'s buffer, past `end`."""
+    call (hashlib from Python cost ~11-16 us of each critical path, measured in place); they call it
+    through `uuv.mavlink.sha256.signature`, which uses libcrypto's SHA-256 where the process has it
+    (~6x faster) and this where it has not. Plain Python like `crc`: each compiled caller wraps it.
+    `out` may be `data`'s buffer, past `end`."""
     mask, length = 0xFFFFFFFF, key.shape[0] + end
     blocks = (length + 72) // 64  # the message, the 0x80 byte and its 64-bit length
     h = SHA256_H.copy()
