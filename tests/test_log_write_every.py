@@ -6,7 +6,7 @@ import time
 import pytest
 
 from uuv.runlog.reader import read_run
-from uuv.runlog.writer import BATCH, IDLE_MAX_QUEUE, LOCKSTEP_WRITE_EVERY, STEP_MESSAGES, RunLog
+from uuv.runlog.writer import IDLE_MAX_QUEUE, LOCKSTEP_WRITE_EVERY, STEP_MESSAGES, RunLog
 
 EVERY = 5
 
@@ -41,6 +41,26 @@ def test_the_idle_turns_hold_the_queue_and_every_nth_step_writes_it_all_at_once(
     assert log.stats["max_backlog"] == 4 * 3 + 3  # four held steps and the due step's own
 
 
+def test_each_step_is_one_queue_entry_even_without_an_idle_turn_between_steps(tmp_path):
+    """The bridge often finds the next command already waiting, so no idle turn closes a step's batch:
+    `stepped` closes it. Otherwise a batch ran over several steps (up to `BATCH` messages), and only the
+    first step of each got `_write_step`'s one compiled call; and all its messages the first step's
+    wall clock as publish_time, which the contract says is the wall clock at the call."""
+    path = tmp_path / "bridge.mcap"
+    with RunLog(path, "bridge", background="idle", write_every=EVERY) as log:
+        started = {}
+        for k in range(1, EVERY):
+            started[k] = time.time_ns()
+            step(log, k, wait=True, per_step=4)  # no log.work() in between
+        assert [len(entry[3]) for entry in log._queue] == [4] * (EVERY - 1)
+        started[EVERY] = time.time_ns()
+        step(log, EVERY, wait=True, per_step=4)
+        assert log.backlog == 0
+    for record in read_run(path).topics["/counters"]:
+        k = record.message["n"] // 4
+        assert started[k] <= record.publish_time < started.get(k + 1, time.time_ns()), k
+
+
 def test_a_due_step_without_wait_opens_idle_turns_that_write_until_the_queue_is_empty(tmp_path):
     with RunLog(tmp_path / "controller.mcap", "controller", background="idle", write_every=EVERY) as log:
         for k in range(1, EVERY):
@@ -61,8 +81,8 @@ def test_the_window_stays_open_across_steps_until_what_it_holds_is_written(tmp_p
     the bridge's burst) leaves the rest to the next steps' idle turns, not to the next due step."""
     with RunLog(tmp_path / "controller.mcap", "controller", background="idle", write_every=EVERY) as log:
         for k in range(1, EVERY + 1):
-            step(log, k, wait=False, per_step=12)  # 60 messages: four queue entries of up to BATCH
-        assert log.work() is True and log.backlog == 60 - BATCH  # one written: the peer's datagram ends the turns
+            step(log, k, wait=False, per_step=12)  # 60 messages: five queue entries, one a step
+        assert log.work() is True and log.backlog == 60 - 12  # one written: the peer's datagram ends the turns
         step(log, EVERY + 1, wait=False, per_step=12)  # not due: the window stays open
         while log.work():
             pass

@@ -450,10 +450,18 @@ class RunLog:
         return bool(self._queue)
 
     def stepped(self, k: int, wait: bool) -> None:
-        """With `write_every`: lockstep step `k`'s messages are all put. On every `write_every`-th step
-        the queue is written: now, by the caller (`wait`: the bridge, before it waits for the next
-        command), or in the idle turns until it is empty (the controller, while the bridge writes)."""
-        if self._write_every > 0 and k % self._write_every == 0:
+        """With `write_every`: lockstep step `k`'s messages are all put, and closed as one queue entry. Why:
+        the bridge often finds the next command waiting, with no idle turn to close the batch, so its
+        batches ran over ~3 steps (673 entries for 2,000 steps, a 20-s run), stamped with the first step's
+        wall clock as publish_time, and only that step got `_write_step`'s one call (the due writing
+        1.03-1.05 -> 0.99-1.08 ms, 3 runs each, alternated: about the same). On every
+        `write_every`-th step the queue is written: now, by the caller (`wait`: the bridge, before it waits
+        for the next command), or in the idle turns until it is empty (the controller, while the bridge
+        writes)."""
+        if self._write_every <= 0:
+            return
+        self._queue_batch()  # one entry a step, which `_write_step` writes in one compiled call
+        if k % self._write_every == 0:
             self.stats["lockstep_writes"] += 1
             if wait:
                 self._write_queued()
