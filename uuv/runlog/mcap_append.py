@@ -22,7 +22,8 @@ fed to an lz4 frame compressor and to its CRC as they are appended, a block comp
 one fills (~0.14 ms, in the append that fills it), so the close compresses only the last block.
 lz4's frame is the same as `lz4.frame.compress` of the whole chunk when it is fed in pieces smaller
 than a block and the chunk is larger than one (its header, which holds the size, is made at the
-close); a chunk of one block is compressed at its close, as mcap does.
+close); a chunk of one block is compressed at its close, as mcap does. The CRC is zlib's CRC-32 by
+fastcrc (`iso_hdlc`, chained as `zlib.crc32` chains): 2.6 against 9.1 us a 16-KB piece, side by side.
 
 It reaches into the Writer's private state (mcap 1.6: its statistics, chunk builder, chunk size and
 the records and indexes a close writes); on a Writer without them (another mcap version, no
@@ -31,11 +32,11 @@ alone and gives no OpenChunk, so a version change costs speed, never correctness
 """
 
 import struct
-import zlib
 from collections.abc import Callable
 
 import lz4.frame
 import numpy as np
+from fastcrc.crc32 import iso_hdlc as crc32
 from mcap.opcode import Opcode
 from mcap.records import Chunk, ChunkIndex
 from mcap.writer import CompressionType, IndexType, Writer
@@ -191,7 +192,7 @@ class _SplitChunk:
         view = self.open_chunk.view
         for at in range(self.fed, end, PIECE):
             piece = view[at:min(at + PIECE, end)]
-            self.crc = zlib.crc32(piece, self.crc)
+            self.crc = crc32(piece, self.crc)
             if out := self.compressor.compress(piece):
                 self.parts.append(out)
         self.fed = end
@@ -245,7 +246,7 @@ class _SplitChunk:
             compressed, crc = self._frame(size), self.crc
         else:  # one block: lz4's one-shot frame of it is not the streamed one
             data = open_chunk.view[:size]
-            compressed, crc = lz4.frame.compress(data), zlib.crc32(data)
+            compressed, crc = lz4.frame.compress(data), crc32(data, 0)
         self._reset()
         record = Chunk(compression="lz4", data=compressed, message_start_time=int(marks[:, 1].min()),
                        message_end_time=max(int(marks[:, 1].max()), 0), uncompressed_crc=crc if self.crcs else 0,
