@@ -98,6 +98,9 @@ def test_the_summary_has_the_simulate_keys_and_the_message_counts(run):
     # the real-time factor is simulated time over the loop's wall time (how fast is `uuv bench cosim`'s)
     assert summary["loop_wall_s"] == bridge["loop_wall_s"] and summary["loop_wall_s"] <= summary["wall_s"]
     assert summary["real_time_factor"] == pytest.approx(DURATION / summary["loop_wall_s"])
+    # the controller's interval between states, merged (`uuv bench` sets its median against the mean step)
+    controller = json.loads((out / "controller_summary.json").read_text())
+    assert summary["state_interval_ms"] == controller["state_interval_ms"] and controller["state_interval_ms"]["median"] > 0
 
 
 def frames(log, direction):

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from uuv.core.errors import UserError
+from uuv.runlog.writer import LOCKSTEP_WRITE_EVERY
 
 from .plugins import load, simulate
 
@@ -185,6 +186,9 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
         print(f"  over MAVLink, kernel = fast, lean: {loop:6.1f} us a step = {scenario.run.duration / run['loop_wall_s']:5.1f}x "
               f"real time (target >= 100x); {ratio:4.2f}x (ping-pong + fast in-process step) (target <= 2x); round trip "
               f"median {run['round_trip_ms']['median'] * 1e3:6.1f} us; CPU of both {figures['mavlink_cpu_us_fast']:6.1f} us a step")
+        median = figures["mavlink_step_median_us_fast"] = run["state_interval_ms"]["median"] * 1e3
+        print(f"    a step, median (the controller's state interval): {median:6.1f} us = {ratio * median / loop:4.2f}x; the "
+              f"mean's {loop - median:.1f} us more is mostly the logs' every-{LOCKSTEP_WRITE_EVERY}-step writes")
         fast_logs = Path(folder) / "fast" / "lean"
         logs = {p: load(p, "step_log")(str(fast_logs / f"{p}.mcap"), rounds=repeats) for p in ("controller", "bridge")}
         figures["step_log_us"] = {p: sum(cost) for p, cost in logs.items()}

@@ -312,6 +312,7 @@ def merge(scenario: Scenario, codes: dict[str, int], summaries: dict[str, dict],
                               "controller": controller.get("messages_received", {})},
         "counters": {"bridge": bridge.get("counters", {}), "controller": controller.get("counters", {})},
         "round_trip_ms": bridge.get("round_trip_ms"),
+        "state_interval_ms": controller.get("state_interval_ms"),
         "step_lateness_ms": bridge.get("step_lateness_ms"),
         "log_files": {name: str(path) for name, path in files.items()},
     }
