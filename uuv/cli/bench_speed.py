@@ -194,8 +194,9 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
         figures["step_log_us"] = {p: sum(cost) for p, cost in logs.items()}
         print("    log work a lockstep step      : " + ", ".join(
             f"{p} {sum(cost):5.1f} us (calls {cost[0]:.1f} + idle-time writing {cost[1]:.1f})" for p, cost in logs.items())
-            + f"; each process does its own within a step, so neither may exceed the <= 2x step, "
-              f"{2 * (figures['ping_pong_us'] + figures['in_process_step_us_fast']):.1f} us")
+            + f"; each process does its own within a step, beside its answer: at the <= 2x step, "
+              f"{2 * (figures['ping_pong_us'] + figures['in_process_step_us_fast']):.1f} us, it has that step less "
+              "its own read-to-send and calls for it")
         reads = _load_run_costs(Path(folder) / "lean", repeats)
     figures["load_run"] = reads
     print(f"  load_run, {scenario.run.duration:.0f}-s run             : old {reads['old']:6.2f} s, new {reads['new']:6.2f} s: "
