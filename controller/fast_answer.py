@@ -3,7 +3,7 @@ lockstep ODOMETRY's datagram to its HIL_ACTUATOR_CONTROLS's `sendto` in one comp
 
 Why: with the fast kernel the law costs ~24 us, but the Python around it -- splitting, decoding and
 counting the frame, `state_from_odometry`, the command packed and framed -- cost ~130 us more on the
-critical path (README "Where a fast-kernel lockstep step goes"). Here the common case, a valid
+critical path (docs/SPEED.md, "Where a fast-kernel lockstep step goes"). Here the common case, a valid
 lockstep ODOMETRY of the attached vehicle on its own socket, takes one numba call (`answer` below:
 the frame's signature checked as `Signing.verdict` checks it, the frame's checks, its decoding from
 the fixed layout, the state's checks, the fast kernel's step, the command's payload, CRC, header

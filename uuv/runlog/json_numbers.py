@@ -1,5 +1,5 @@
 """JSON numbers written by compiled code, byte for byte as `uuv.runlog.writer.encode_json` (orjson) writes
-them: a building block of issue 14's compiled log writing (README, "Why the fast-kernel loop's <= 2x
+them: a building block of issue 14's compiled log writing (docs/SPEED.md, "Why the fast-kernel loop's <= 2x
 stays out of reach"), where one numba call is to build a step's log messages.
 
 `write_double(buf, at, x)` and `write_int(buf, at, v)` write a float64 / int64 into the uint8 array

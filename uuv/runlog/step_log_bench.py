@@ -1,5 +1,5 @@
 """The frame of the two processes' step-log benchmarks (`bridge/bench_step_log.py`,
-`controller/bench_step_log.py`; README, issue 14): what a fast-path lockstep step costs a process in
+`controller/bench_step_log.py`; docs/SPEED.md, issue 14): what a fast-path lockstep step costs a process in
 CPU (thread time) for its log -- the calls the step makes after its `sendto`, and the idle-time
 writing of what they queued (`RunLog.work` until the queue is empty, as the loop does while it waits
 for its peer) -- over STEPS frames the process received in a recorded fast-kernel paper_bgf run (its
