@@ -181,13 +181,14 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
               "by CPU time; the same bytes")
         run = _mavlink_runs(fast, Path(folder) / "fast", repeats, wires=("lean",))["lean"]
         loop = figures["mavlink_step_us_fast"] = run["loop_wall_s"] / steps * 1e6
-        ratio = figures["mavlink_ratio_fast"] = loop / (figures["ping_pong_us"] + figures["in_process_step_us_fast"])
+        baseline = figures["ping_pong_us"] + figures["in_process_step_us_fast"]  # the <= 2x's unit
+        ratio = figures["mavlink_ratio_fast"] = loop / baseline
         figures["mavlink_cpu_us_fast"] = run["cpu_s"] / steps * 1e6
         print(f"  over MAVLink, kernel = fast, lean: {loop:6.1f} us a step = {scenario.run.duration / run['loop_wall_s']:5.1f}x "
               f"real time (target >= 100x); {ratio:4.2f}x (ping-pong + fast in-process step) (target <= 2x); round trip "
               f"median {run['round_trip_ms']['median'] * 1e3:6.1f} us; CPU of both {figures['mavlink_cpu_us_fast']:6.1f} us a step")
         median = figures["mavlink_step_median_us_fast"] = run["state_interval_ms"]["median"] * 1e3
-        print(f"    a step, median (the controller's state interval): {median:6.1f} us = {ratio * median / loop:4.2f}x; the "
+        print(f"    a step, median (the controller's state interval): {median:6.1f} us = {median / baseline:4.2f}x; the "
               f"mean's {loop - median:.1f} us more is mostly the logs' every-{LOCKSTEP_WRITE_EVERY}-step writes")
         fast_logs = Path(folder) / "fast" / "lean"
         logs = {p: load(p, "step_log")(str(fast_logs / f"{p}.mcap"), rounds=repeats) for p in ("controller", "bridge")}
@@ -195,7 +196,7 @@ def bench_speed(scenario_name: str = "paper_bgf", seconds: float = 1.0, repeats:
         print("    log work a lockstep step      : " + ", ".join(
             f"{p} {sum(cost):5.1f} us (calls {cost[0]:.1f} + idle-time writing {cost[1]:.1f})" for p, cost in logs.items())
             + f"; each process does its own within a step, beside its answer: at the <= 2x step, "
-              f"{2 * (figures['ping_pong_us'] + figures['in_process_step_us_fast']):.1f} us, it has that step less "
+              f"{2 * baseline:.1f} us, it has that step less "
               "its own read-to-send and calls for it")
         reads = _load_run_costs(Path(folder) / "lean", repeats)
     figures["load_run"] = reads
